@@ -1,0 +1,683 @@
+//! The online Gaussian process over R^4 (transmitter position, receiver position) of
+//! Sec. III-B: zero prior mean, squared-exponential kernel, posterior mean `mu` (eq. h_mu) and
+//! variance `sigma^2` (eq. h_sigma), and their gradients (eq. gp_derivate).
+//!
+//! Data arrive continuously, so the GP keeps a **bounded active set** of at most `budget`
+//! points, with the lower Cholesky factor `L` of `K + diag(noise)` updated incrementally with
+//! faer:
+//! - **merge**: a sample closer than `merge_radius` (in R^4) to an active point updates that
+//!   point's label to the running mean of its samples; its noise variance shrinks to
+//!   `noise_var / min(count, count_cap)` by a rank-one downdate of the trailing block (O(Q^2));
+//! - **append**: otherwise the point is added as a new row of `L` with one triangular solve
+//!   (O(Q^2));
+//! - **evict**: when the budget is full, the least recently updated point is removed: the
+//!   trailing block gets a rank-one update with the removed column and the rows shift (O(Q^2)).
+//!
+//! `L` is never refactorised from scratch per sample. All storage is allocated at construction:
+//! after start-up no operation allocates.
+
+use faer::linalg::cholesky::llt::update::rank_r_update_clobber;
+use faer::linalg::triangular_solve::{
+    solve_lower_triangular_in_place, solve_upper_triangular_in_place,
+};
+use faer::{Mat, MatMut, Par};
+use serde::Deserialize;
+
+/// A point of the GP's input space: (x_tx, y_tx, x_rx, y_rx) in metres.
+pub type GpInput = [f64; 4];
+
+/// Hyperparameters and active-set rules of the GP.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GpParams {
+    /// Kernel signal standard deviation sigma_f (dB). The paper uses 1.
+    pub sigma_f: f64,
+    /// Kernel length scale l (m). The paper uses 0.5.
+    pub length: f64,
+    /// Observation noise variance of one sample (dB^2). The paper gives none.
+    pub noise_var: f64,
+    /// Largest number of active points Q.
+    pub budget: usize,
+    /// Samples closer than this (Euclidean in R^4, m) to an active point are merged into it.
+    pub merge_radius: f64,
+    /// A merged point's noise variance is `noise_var / min(count, count_cap)`.
+    pub count_cap: u32,
+}
+
+impl Default for GpParams {
+    fn default() -> Self {
+        Self {
+            sigma_f: 5.0,
+            length: 0.5,
+            noise_var: 9.0,
+            budget: 1000,
+            merge_radius: 0.05,
+            count_cap: 4,
+        }
+    }
+}
+
+/// Errors of the GP.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GpError {
+    /// A hyperparameter is out of range.
+    #[error("invalid GP parameter `{key}`: {reason}")]
+    InvalidParam {
+        /// The parameter's config key.
+        key: &'static str,
+        /// Why it is invalid.
+        reason: &'static str,
+    },
+    /// A sample had a non-finite coordinate or label.
+    #[error("sample has a non-finite value")]
+    NonFinite,
+    /// The Cholesky update lost positive definiteness (numerically).
+    #[error("Cholesky update failed: the kernel matrix is not numerically positive definite")]
+    NotPositiveDefinite,
+}
+
+/// What happened to one offered sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Admission {
+    /// Merged into the active point with this index.
+    Merged(usize),
+    /// Appended as a new active point.
+    Appended,
+    /// Appended after evicting the least recently updated point.
+    AppendedWithEviction,
+}
+
+/// Posterior mean and variance at one query and their gradients with respect to the query.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Posterior {
+    /// Posterior mean mu (eq. h_mu).
+    pub mean: f64,
+    /// Posterior variance sigma^2 (eq. h_sigma), clamped at >= 0.
+    pub var: f64,
+    /// d mu / dX.
+    pub dmean: [f64; 4],
+    /// d sigma^2 / dX.
+    pub dvar: [f64; 4],
+}
+
+/// The online GP with a bounded active set (see the module docs).
+pub struct OnlineGp {
+    params: GpParams,
+    /// Active inputs, `len() == q`.
+    x: Vec<GpInput>,
+    /// Active labels (mean of the merged samples).
+    y: Vec<f64>,
+    /// Number of samples merged into each active point.
+    count: Vec<u32>,
+    /// Logical time of the last update of each point (for LRU eviction).
+    touched: Vec<u64>,
+    clock: u64,
+    /// Lower Cholesky factor of K + diag(noise), `budget x budget`, top-left `q x q` valid.
+    l: Mat<f64>,
+    /// K^{-1} y, valid when `!alpha_dirty`.
+    alpha: Vec<f64>,
+    alpha_dirty: bool,
+    /// Scratch column of length `budget`.
+    col: Mat<f64>,
+    /// Scratch for batched queries, `budget x batch`.
+    batch: Mat<f64>,
+    inv_l2: f64,
+    sf2: f64,
+}
+
+impl OnlineGp {
+    /// A GP with no data; `max_batch` is the largest number of queries of one
+    /// [`OnlineGp::posterior_batch`] call.
+    pub fn new(params: GpParams, max_batch: usize) -> Result<Self, GpError> {
+        validate(&params)?;
+        let q = params.budget;
+        Ok(Self {
+            params,
+            x: Vec::with_capacity(q),
+            y: Vec::with_capacity(q),
+            count: Vec::with_capacity(q),
+            touched: Vec::with_capacity(q),
+            clock: 0,
+            l: Mat::zeros(q, q),
+            alpha: vec![0.0; q],
+            alpha_dirty: false,
+            col: Mat::zeros(q, 1),
+            batch: Mat::zeros(q, max_batch.max(1)),
+            inv_l2: 1.0 / (params.length * params.length),
+            sf2: params.sigma_f * params.sigma_f,
+        })
+    }
+
+    /// The hyperparameters.
+    pub fn params(&self) -> &GpParams {
+        &self.params
+    }
+
+    /// Number of active points Q.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+
+    /// True when there is no data.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+
+    /// The active inputs.
+    pub fn inputs(&self) -> &[GpInput] {
+        &self.x
+    }
+
+    /// The active labels.
+    pub fn labels(&self) -> &[f64] {
+        &self.y
+    }
+
+    /// The number of samples merged into each active point.
+    pub fn counts(&self) -> &[u32] {
+        &self.count
+    }
+
+    /// Noise variance of active point `i` (dB^2).
+    pub fn point_noise(&self, i: usize) -> f64 {
+        self.noise_for(self.count[i])
+    }
+
+    fn noise_for(&self, count: u32) -> f64 {
+        self.params.noise_var / f64::from(count.clamp(1, self.params.count_cap.max(1)))
+    }
+
+    /// The squared-exponential kernel k(a, b) = sigma_f^2 exp(-||a - b||^2 / (2 l^2)).
+    pub fn kernel(&self, a: &GpInput, b: &GpInput) -> f64 {
+        self.sf2 * (-0.5 * dist2(a, b) * self.inv_l2).exp()
+    }
+
+    /// The valid `q x q` lower Cholesky factor (for tests and snapshots).
+    pub fn cholesky(&self) -> faer::MatRef<'_, f64> {
+        let q = self.len();
+        self.l.as_ref().submatrix(0, 0, q, q)
+    }
+
+    /// Offers one sample (X, y). Non-finite values are rejected.
+    pub fn add(&mut self, x: GpInput, y: f64) -> Result<Admission, GpError> {
+        if !y.is_finite() || x.iter().any(|v| !v.is_finite()) {
+            return Err(GpError::NonFinite);
+        }
+        self.clock += 1;
+        let r2 = self.params.merge_radius * self.params.merge_radius;
+        let mut best = None;
+        let mut best_d2 = r2;
+        for (i, xi) in self.x.iter().enumerate() {
+            let d2 = dist2(xi, &x);
+            if d2 <= best_d2 {
+                best_d2 = d2;
+                best = Some(i);
+            }
+        }
+        if let Some(i) = best {
+            self.merge(i, y)?;
+            return Ok(Admission::Merged(i));
+        }
+        let evicted = if self.len() == self.params.budget {
+            let oldest = self
+                .touched
+                .iter()
+                .enumerate()
+                .min_by_key(|(_, t)| **t)
+                .map(|(i, _)| i)
+                .unwrap_or(0);
+            self.remove(oldest)?;
+            true
+        } else {
+            false
+        };
+        self.append(x, y)?;
+        Ok(if evicted {
+            Admission::AppendedWithEviction
+        } else {
+            Admission::Appended
+        })
+    }
+
+    fn merge(&mut self, i: usize, y: f64) -> Result<(), GpError> {
+        let c = self.count[i];
+        let old_noise = self.noise_for(c);
+        let new_noise = self.noise_for(c.saturating_add(1));
+        self.count[i] = c.saturating_add(1);
+        let n = f64::from(self.count[i]);
+        self.y[i] += (y - self.y[i]) / n;
+        self.touched[i] = self.clock;
+        self.alpha_dirty = true;
+        let delta = old_noise - new_noise;
+        if delta > 0.0 {
+            // K' = K - delta e_i e_i^T: a rank-one downdate of the trailing block from row i.
+            let q = self.len();
+            let m = q - i;
+            let mut w = self.col.as_mut().submatrix_mut(0, 0, m, 1);
+            w.fill(0.0);
+            w[(0, 0)] = delta.sqrt();
+            let mut a = [-1.0];
+            let lt = self.l.as_mut().submatrix_mut(i, i, m, m);
+            rank_r_update_clobber(
+                lt,
+                w,
+                faer::ColMut::from_slice_mut(&mut a).as_diagonal_mut(),
+            )
+            .map_err(|_| GpError::NotPositiveDefinite)?;
+        }
+        Ok(())
+    }
+
+    fn append(&mut self, x: GpInput, y: f64) -> Result<(), GpError> {
+        let q = self.len();
+        for (i, xi) in self.x.iter().enumerate() {
+            self.col[(i, 0)] = self.sf2 * (-0.5 * dist2(xi, &x) * self.inv_l2).exp();
+        }
+        {
+            let lq = self.l.as_ref().submatrix(0, 0, q, q);
+            let v = self.col.as_mut().submatrix_mut(0, 0, q, 1);
+            solve_lower_triangular_in_place(lq, v, Par::Seq);
+        }
+        let mut ss = 0.0;
+        for i in 0..q {
+            ss += self.col[(i, 0)] * self.col[(i, 0)];
+        }
+        let d = self.sf2 + self.noise_for(1) - ss;
+        if d <= 1e-12 * self.sf2 || !d.is_finite() {
+            return Err(GpError::NotPositiveDefinite);
+        }
+        for i in 0..q {
+            self.l[(q, i)] = self.col[(i, 0)];
+        }
+        self.l[(q, q)] = d.sqrt();
+        self.x.push(x);
+        self.y.push(y);
+        self.count.push(1);
+        self.touched.push(self.clock);
+        self.alpha_dirty = true;
+        Ok(())
+    }
+
+    /// Removes active point `k`: the trailing block gets the rank-one update
+    /// `L33 L33^T + l32 l32^T` and the rows and columns after `k` shift up by one.
+    pub fn remove(&mut self, k: usize) -> Result<(), GpError> {
+        let q = self.len();
+        if k >= q {
+            return Ok(());
+        }
+        let m = q - k - 1;
+        if m > 0 {
+            for r in 0..m {
+                self.col[(r, 0)] = self.l[(k + 1 + r, k)];
+            }
+            let w = self.col.as_mut().submatrix_mut(0, 0, m, 1);
+            let mut a = [1.0];
+            let lt = self.l.as_mut().submatrix_mut(k + 1, k + 1, m, m);
+            rank_r_update_clobber(
+                lt,
+                w,
+                faer::ColMut::from_slice_mut(&mut a).as_diagonal_mut(),
+            )
+            .map_err(|_| GpError::NotPositiveDefinite)?;
+        }
+        // Shift: new (i, j) <- old (o(i), o(j)), o(i) = i + (i >= k). Increasing order never
+        // overwrites an entry that is still to be read.
+        for j in 0..q - 1 {
+            let oj = if j >= k { j + 1 } else { j };
+            let start = j.max(k);
+            for i in start..q - 1 {
+                let oi = i + 1;
+                self.l[(i, j)] = self.l[(oi, oj)];
+            }
+        }
+        for j in 0..q {
+            self.l[(q - 1, j)] = 0.0;
+        }
+        self.x.remove(k);
+        self.y.remove(k);
+        self.count.remove(k);
+        self.touched.remove(k);
+        self.alpha_dirty = true;
+        Ok(())
+    }
+
+    /// Recomputes alpha = K^{-1} y (two triangular solves, O(Q^2)); call once after a batch
+    /// of [`OnlineGp::add`] calls. Queries call it too when needed.
+    pub fn refresh(&mut self) {
+        if !self.alpha_dirty {
+            return;
+        }
+        let q = self.len();
+        self.alpha[..q].copy_from_slice(&self.y);
+        let lq = self.l.as_ref().submatrix(0, 0, q, q);
+        let mut a = MatMut::from_column_major_slice_mut(&mut self.alpha[..q], q, 1);
+        solve_lower_triangular_in_place(lq, a.as_mut(), Par::Seq);
+        solve_upper_triangular_in_place(lq.transpose(), a, Par::Seq);
+        self.alpha_dirty = false;
+    }
+
+    /// K^{-1} y for the active set.
+    pub fn alpha(&mut self) -> &[f64] {
+        self.refresh();
+        &self.alpha[..self.len()]
+    }
+
+    /// Posterior mean, variance and gradients for up to `max_batch` queries at once: one
+    /// blocked triangular solve `L V = K(X, X*)` for all of them.
+    pub fn posterior_batch(&mut self, queries: &[GpInput], out: &mut [Posterior]) {
+        self.refresh();
+        let q = self.len();
+        let cap = self.batch.ncols();
+        let mut done = 0;
+        while done < queries.len() {
+            let m = (queries.len() - done).min(cap);
+            self.posterior_chunk(&queries[done..done + m], &mut out[done..done + m], q);
+            done += m;
+        }
+    }
+
+    fn posterior_chunk(&mut self, queries: &[GpInput], out: &mut [Posterior], q: usize) {
+        let m = queries.len();
+        if q == 0 {
+            for o in out.iter_mut() {
+                *o = Posterior {
+                    var: self.sf2,
+                    ..Posterior::default()
+                };
+            }
+            return;
+        }
+        for (c, xs) in queries.iter().enumerate() {
+            for (i, xi) in self.x.iter().enumerate() {
+                self.batch[(i, c)] = self.sf2 * (-0.5 * dist2(xi, xs) * self.inv_l2).exp();
+            }
+        }
+        // Mean and its gradient use k* directly: dk_i/dX* = k_i (X_i - X*) / l^2.
+        for (c, xs) in queries.iter().enumerate() {
+            let mut mean = 0.0;
+            let mut dmean = [0.0; 4];
+            for (i, xi) in self.x.iter().enumerate() {
+                let ki = self.batch[(i, c)];
+                let w = ki * self.alpha[i];
+                mean += w;
+                for d in 0..4 {
+                    dmean[d] += w * (xi[d] - xs[d]) * self.inv_l2;
+                }
+            }
+            out[c].mean = mean;
+            out[c].dmean = dmean;
+        }
+        // v = L^{-1} k*, var = sf^2 - v.v, beta = L^{-T} v = K^{-1} k*.
+        let lq = self.l.as_ref().submatrix(0, 0, q, q);
+        let mut v = self.batch.as_mut().submatrix_mut(0, 0, q, m);
+        solve_lower_triangular_in_place(lq, v.as_mut(), Par::Seq);
+        for c in 0..m {
+            let mut ss = 0.0;
+            for i in 0..q {
+                ss += v[(i, c)] * v[(i, c)];
+            }
+            out[c].var = (self.sf2 - ss).max(0.0);
+        }
+        solve_upper_triangular_in_place(lq.transpose(), v.as_mut(), Par::Seq);
+        // d var / dX* = -2 beta^T dk*/dX*; k* recomputed (cheap) since V was overwritten.
+        for (c, xs) in queries.iter().enumerate() {
+            let mut dvar = [0.0; 4];
+            for (i, xi) in self.x.iter().enumerate() {
+                let ki = self.sf2 * (-0.5 * dist2(xi, xs) * self.inv_l2).exp();
+                let w = -2.0 * v[(i, c)] * ki * self.inv_l2;
+                for d in 0..4 {
+                    dvar[d] += w * (xi[d] - xs[d]);
+                }
+            }
+            out[c].dvar = dvar;
+        }
+    }
+
+    /// Posterior at one query (a batch of one).
+    pub fn posterior(&mut self, x: &GpInput) -> Posterior {
+        let mut out = [Posterior::default()];
+        self.posterior_batch(std::slice::from_ref(x), &mut out);
+        out[0]
+    }
+}
+
+fn validate(p: &GpParams) -> Result<(), GpError> {
+    let pos = |v: f64| v.is_finite() && v > 0.0;
+    if !pos(p.sigma_f) {
+        return Err(GpError::InvalidParam {
+            key: "gp.sigma_f",
+            reason: "must be a finite number > 0",
+        });
+    }
+    if !pos(p.length) {
+        return Err(GpError::InvalidParam {
+            key: "gp.length",
+            reason: "must be a finite number > 0",
+        });
+    }
+    if !pos(p.noise_var) {
+        return Err(GpError::InvalidParam {
+            key: "gp.noise_var",
+            reason: "must be a finite number > 0 (an exact GP on near-duplicate samples is singular)",
+        });
+    }
+    if p.budget == 0 || p.budget > 20_000 {
+        return Err(GpError::InvalidParam {
+            key: "gp.budget",
+            reason: "must be in 1..=20000",
+        });
+    }
+    if !(p.merge_radius.is_finite() && p.merge_radius >= 0.0) {
+        return Err(GpError::InvalidParam {
+            key: "gp.merge_radius",
+            reason: "must be a finite number >= 0",
+        });
+    }
+    if p.count_cap == 0 {
+        return Err(GpError::InvalidParam {
+            key: "gp.count_cap",
+            reason: "must be >= 1",
+        });
+    }
+    Ok(())
+}
+
+#[inline]
+fn dist2(a: &GpInput, b: &GpInput) -> f64 {
+    let d0 = a[0] - b[0];
+    let d1 = a[1] - b[1];
+    let d2 = a[2] - b[2];
+    let d3 = a[3] - b[3];
+    d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Exact GP by a fresh dense factorisation (nalgebra) on the same active set.
+    fn exact(gp: &OnlineGp, xs: &GpInput) -> (f64, f64) {
+        let q = gp.len();
+        let mut k = nalgebra::DMatrix::<f64>::zeros(q, q);
+        for i in 0..q {
+            for j in 0..q {
+                k[(i, j)] = gp.kernel(&gp.inputs()[i], &gp.inputs()[j]);
+            }
+            k[(i, i)] += gp.point_noise(i);
+        }
+        let chol = nalgebra::Cholesky::new(k).expect("spd");
+        let y = nalgebra::DVector::from_column_slice(gp.labels());
+        let ks =
+            nalgebra::DVector::from_iterator(q, gp.inputs().iter().map(|xi| gp.kernel(xi, xs)));
+        let alpha = chol.solve(&y);
+        let beta = chol.solve(&ks);
+        (ks.dot(&alpha), gp.params().sigma_f.powi(2) - ks.dot(&beta))
+    }
+
+    fn rand_input(rng: &mut ChaCha8Rng) -> GpInput {
+        [
+            rng.random_range(0.0..2.0),
+            rng.random_range(0.0..2.0),
+            rng.random_range(0.0..2.0),
+            rng.random_range(0.0..2.0),
+        ]
+    }
+
+    #[test]
+    fn incremental_equals_fresh_factorisation_after_appends_merges_evictions() {
+        let params = GpParams {
+            budget: 40,
+            merge_radius: 0.15,
+            ..GpParams::default()
+        };
+        let mut gp = OnlineGp::new(params, 8).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut evictions = 0;
+        let mut merges = 0;
+        let mut seen: Vec<GpInput> = vec![];
+        for _ in 0..600 {
+            // Half the samples repeat a recent spot with a small jitter (merges).
+            let x = if !seen.is_empty() && rng.random_bool(0.5) {
+                let b = seen[seen.len() - 1 - rng.random_range(0..seen.len().min(10))];
+                [b[0] + 0.02, b[1] - 0.01, b[2], b[3] + 0.03]
+            } else {
+                rand_input(&mut rng)
+            };
+            seen.push(x);
+            let y = (x[0] - x[2]).sin() * 3.0 + rng.random_range(-1.0..1.0);
+            match gp.add(x, y).unwrap() {
+                Admission::AppendedWithEviction => evictions += 1,
+                Admission::Merged(_) => merges += 1,
+                Admission::Appended => {}
+            }
+        }
+        assert!(evictions > 50 && merges > 20, "{evictions} {merges}");
+        assert_eq!(gp.len(), 40);
+        // L L^T equals K + diag(noise) built afresh.
+        let l = gp.cholesky();
+        for i in 0..gp.len() {
+            for j in 0..gp.len() {
+                let mut s = 0.0;
+                for t in 0..gp.len() {
+                    s += l[(i, t)] * l[(j, t)];
+                }
+                let mut k = gp.kernel(&gp.inputs()[i], &gp.inputs()[j]);
+                if i == j {
+                    k += gp.point_noise(i);
+                }
+                assert!((s - k).abs() < 1e-9, "({i},{j}) {s} vs {k}");
+                if j > i {
+                    assert_eq!(l[(i, j)], 0.0);
+                }
+            }
+        }
+        for _ in 0..20 {
+            let xs = rand_input(&mut rng);
+            let p = gp.posterior(&xs);
+            let (m, v) = exact(&gp, &xs);
+            assert!((p.mean - m).abs() < 1e-8, "{} {}", p.mean, m);
+            assert!((p.var - v).abs() < 1e-8, "{} {}", p.var, v);
+        }
+    }
+
+    #[test]
+    fn gradients_equal_finite_differences() {
+        let mut gp = OnlineGp::new(GpParams::default(), 4).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..80 {
+            let x = rand_input(&mut rng);
+            gp.add(x, x[1] * 2.0 - x[3]).unwrap();
+        }
+        for _ in 0..20 {
+            let xs = rand_input(&mut rng);
+            let p = gp.posterior(&xs);
+            for d in 0..4 {
+                let h = 1e-6;
+                let mut a = xs;
+                let mut b = xs;
+                a[d] += h;
+                b[d] -= h;
+                let (pa, pb) = (gp.posterior(&a), gp.posterior(&b));
+                let fm = (pa.mean - pb.mean) / (2.0 * h);
+                let fv = (pa.var - pb.var) / (2.0 * h);
+                assert!(
+                    (fm - p.dmean[d]).abs() < 1e-5 * (1.0 + fm.abs()),
+                    "{fm} {}",
+                    p.dmean[d]
+                );
+                assert!(
+                    (fv - p.dvar[d]).abs() < 1e-5 * (1.0 + fv.abs()),
+                    "{fv} {}",
+                    p.dvar[d]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn batch_equals_single_queries_and_empty_gp_is_prior() {
+        let mut gp = OnlineGp::new(GpParams::default(), 3).unwrap();
+        let p0 = gp.posterior(&[0.0; 4]);
+        assert_eq!(p0.mean, 0.0);
+        assert!((p0.var - 25.0).abs() < 1e-12);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..30 {
+            let x = rand_input(&mut rng);
+            gp.add(x, 1.0).unwrap();
+        }
+        let qs: Vec<GpInput> = (0..7).map(|_| rand_input(&mut rng)).collect();
+        let mut out = vec![Posterior::default(); 7];
+        gp.posterior_batch(&qs, &mut out);
+        for (q, o) in qs.iter().zip(&out) {
+            let s = gp.posterior(q);
+            assert!((s.mean - o.mean).abs() < 1e-12 && (s.var - o.var).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn rejects_non_finite_and_bad_params() {
+        let mut gp = OnlineGp::new(GpParams::default(), 1).unwrap();
+        assert_eq!(
+            gp.add([f64::NAN, 0.0, 0.0, 0.0], 1.0),
+            Err(GpError::NonFinite)
+        );
+        assert_eq!(gp.add([0.0; 4], f64::INFINITY), Err(GpError::NonFinite));
+        assert!(gp.is_empty());
+        let bad = GpParams {
+            noise_var: 0.0,
+            ..GpParams::default()
+        };
+        assert!(matches!(
+            OnlineGp::new(bad, 1),
+            Err(GpError::InvalidParam {
+                key: "gp.noise_var",
+                ..
+            })
+        ));
+    }
+
+    #[test]
+    fn variance_never_increases_with_data() {
+        let mut gp = OnlineGp::new(
+            GpParams {
+                budget: 500,
+                ..GpParams::default()
+            },
+            1,
+        )
+        .unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let probe = [1.0, 1.0, 1.0, 1.0];
+        let mut last = gp.posterior(&probe).var;
+        for _ in 0..100 {
+            let x = rand_input(&mut rng);
+            if let Admission::Appended = gp.add(x, 0.0).unwrap() {
+                let v = gp.posterior(&probe).var;
+                assert!(v <= last + 1e-10);
+                last = v;
+            }
+        }
+    }
+}

@@ -1,0 +1,24 @@
+//! The DCM method (Yang et al., "Integrating Online Learning and Connectivity Maintenance for
+//! Communication-Aware Multi-Robot Coordination", IROS 2024) as a pure library: no threads, no
+//! I/O. Equation names in the docs are the paper's LaTeX labels.
+//!
+//! - [`gp`]: the online GP over R^4 with a bounded active set and incremental Cholesky (faer);
+//! - [`link`]: the barrier h_ij of one directed link, for DCM (GP) and MCCST (disc);
+//! - [`data`]: the data rule (R >= psi, label R - eps);
+//! - [`cbf`]: collision, obstacle and connectivity rows;
+//! - [`graph`]: minimum spanning tree and algebraic connectivity;
+//! - [`qp`]: the per-step QP with clarabel and its recovery mode;
+//! - [`step`]: one control step (weights, tree, rows, QP);
+//! - [`unicycle`]: single integrator -> Khepera IV wheel speeds.
+
+pub mod cbf;
+pub mod data;
+pub mod gp;
+pub mod graph;
+pub mod link;
+pub mod qp;
+pub mod step;
+pub mod unicycle;
+
+/// A planar position or velocity in metres (per second), world frame.
+pub type Vec2 = nalgebra::Vector2<f64>;

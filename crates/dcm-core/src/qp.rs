@@ -1,0 +1,353 @@
+//! The per-step QP (eq. obj_final) with clarabel:
+//!
+//! min_u sum_i ||u_i - u_ref_i||^2  s.t. every CBF row (a nonnegative cone) and
+//! ||u_i|| <= alpha (one second-order cone per robot).
+//!
+//! In clarabel's form `min 1/2 z'Pz + q'z, Az + s = b, s in K`: P = 2I, q = -2 u_ref, a row
+//! `a.u >= c` becomes `-a.u + s = -c`, and ||u_i|| <= alpha is the 3-row block
+//! `[0; -I2] u_i + s = [alpha; 0; 0]`.
+//!
+//! **Recovery**: when the connectivity rows cannot all hold (an edge already has h < 0 and
+//! the speed bound cannot restore it in one step, or rows conflict), [`solve_relaxed`] adds
+//! one slack t >= 0 to every connectivity row (`a.u + t >= c`) and minimises
+//! `sum ||u_i - u_ref_i||^2 + rho t^2 + rho t`, keeping collision and obstacle rows hard.
+//! The slack measures the worst violation: the team moves to restore the links as fast as
+//! the bound allows instead of freezing (stopping leaves the state, the data and the
+//! infeasible QP unchanged).
+
+use crate::Vec2;
+use crate::cbf::{CbfRow, RowKind};
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use serde::Deserialize;
+
+/// Solver settings of the per-step QP.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct QpParams {
+    /// Iteration limit of one solve.
+    pub max_iter: u32,
+    /// Wall-clock limit of one solve (s).
+    pub time_limit: f64,
+    /// Feasibility and gap tolerance.
+    pub tol: f64,
+    /// Penalty rho on the recovery slack.
+    pub slack_penalty: f64,
+    /// A solution may violate a row by at most this much (checked after each solve).
+    pub accept_violation: f64,
+}
+
+impl Default for QpParams {
+    fn default() -> Self {
+        Self {
+            max_iter: 50,
+            time_limit: 0.02,
+            tol: 1e-7,
+            slack_penalty: 1e4,
+            accept_violation: 1e-5,
+        }
+    }
+}
+
+/// The named outcome of one QP.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum QpOutcome {
+    /// Solved with every row hard.
+    Solved,
+    /// The hard QP was infeasible; the relaxed QP moved the team back toward its links.
+    Recovered,
+    /// The solver certified infeasibility even with relaxed links (a safety row cannot hold).
+    Infeasible,
+    /// Iteration or time limit reached.
+    Timeout,
+    /// Numerical trouble or a solution that violates a row.
+    NumericalError,
+}
+
+impl QpOutcome {
+    /// True when the controls may be sent (otherwise the safe fallback u = 0 is used).
+    pub fn is_usable(self) -> bool {
+        matches!(self, QpOutcome::Solved | QpOutcome::Recovered)
+    }
+
+    /// A short stable name for logs and CSV files.
+    pub fn name(self) -> &'static str {
+        match self {
+            QpOutcome::Solved => "solved",
+            QpOutcome::Recovered => "recovered",
+            QpOutcome::Infeasible => "infeasible",
+            QpOutcome::Timeout => "timeout",
+            QpOutcome::NumericalError => "numerical_error",
+        }
+    }
+}
+
+/// Solves the hard QP; on certified infeasibility solves the relaxed QP. Writes the
+/// controls to `u` (set to zero unless the outcome is usable). Returns the outcome and the
+/// recovery slack (0 unless recovered).
+pub fn solve(
+    u_ref: &[Vec2],
+    rows: &[CbfRow],
+    alpha: f64,
+    p: &QpParams,
+    u: &mut [Vec2],
+) -> (QpOutcome, f64) {
+    let (out, _) = solve_once(u_ref, rows, alpha, p, false, u);
+    match out {
+        QpOutcome::Infeasible => solve_relaxed(u_ref, rows, alpha, p, u),
+        o => (o, 0.0),
+    }
+}
+
+/// The relaxed QP of the module docs.
+pub fn solve_relaxed(
+    u_ref: &[Vec2],
+    rows: &[CbfRow],
+    alpha: f64,
+    p: &QpParams,
+    u: &mut [Vec2],
+) -> (QpOutcome, f64) {
+    match solve_once(u_ref, rows, alpha, p, true, u) {
+        (QpOutcome::Solved, t) => (QpOutcome::Recovered, t),
+        (o, _) => (o, 0.0),
+    }
+}
+
+fn settings(p: &QpParams) -> DefaultSettings<f64> {
+    let mut s = DefaultSettingsBuilder::default()
+        .max_iter(p.max_iter)
+        .time_limit(p.time_limit)
+        .verbose(false)
+        .tol_gap_abs(p.tol)
+        .tol_gap_rel(p.tol)
+        .tol_feas(p.tol)
+        .build()
+        .unwrap_or_default();
+    s.presolve_enable = false;
+    s
+}
+
+fn solve_once(
+    u_ref: &[Vec2],
+    rows: &[CbfRow],
+    alpha: f64,
+    p: &QpParams,
+    relaxed: bool,
+    u: &mut [Vec2],
+) -> (QpOutcome, f64) {
+    let n = u_ref.len();
+    for v in u.iter_mut() {
+        *v = Vec2::zeros();
+    }
+    if n == 0 {
+        return (QpOutcome::Solved, 0.0);
+    }
+    let nu = 2 * n;
+    let nz = nu + usize::from(relaxed);
+    let slack_col = nu;
+
+    // P (upper triangular): 2 on the u diagonal, 2 rho on the slack.
+    let mut pi = Vec::with_capacity(nz);
+    let mut pv = Vec::with_capacity(nz);
+    for c in 0..nu {
+        pi.push(c);
+        pv.push(2.0);
+    }
+    if relaxed {
+        pi.push(slack_col);
+        pv.push(2.0 * p.slack_penalty);
+    }
+    let pmat = CscMatrix::new_from_triplets(nz, nz, pi.clone(), pi, pv);
+    let mut q: Vec<f64> = u_ref
+        .iter()
+        .flat_map(|r| [-2.0 * r.x, -2.0 * r.y])
+        .collect();
+    if relaxed {
+        q.push(p.slack_penalty);
+    }
+
+    let (mut ai, mut aj, mut av, mut b) = (vec![], vec![], vec![], vec![]);
+    let mut m = 0;
+    for r in rows {
+        let mut put = |col: usize, v: f64| {
+            if v != 0.0 {
+                ai.push(m);
+                aj.push(col);
+                av.push(v);
+            }
+        };
+        put(2 * r.i, -r.a_i.x);
+        put(2 * r.i + 1, -r.a_i.y);
+        if let Some(j) = r.j {
+            put(2 * j, -r.a_j.x);
+            put(2 * j + 1, -r.a_j.y);
+        }
+        if relaxed && r.kind == RowKind::Connectivity {
+            put(slack_col, -1.0);
+        }
+        b.push(-r.rhs);
+        m += 1;
+    }
+    if relaxed {
+        ai.push(m);
+        aj.push(slack_col);
+        av.push(-1.0);
+        b.push(0.0);
+        m += 1;
+    }
+    let n_lin = m;
+    for i in 0..n {
+        b.push(alpha);
+        ai.push(m + 1);
+        aj.push(2 * i);
+        av.push(-1.0);
+        b.push(0.0);
+        ai.push(m + 2);
+        aj.push(2 * i + 1);
+        av.push(-1.0);
+        b.push(0.0);
+        m += 3;
+    }
+    let amat = CscMatrix::new_from_triplets(m, nz, ai, aj, av);
+    let mut cones = Vec::with_capacity(n + 1);
+    if n_lin > 0 {
+        cones.push(SupportedConeT::NonnegativeConeT(n_lin));
+    }
+    for _ in 0..n {
+        cones.push(SupportedConeT::SecondOrderConeT(3));
+    }
+    let Ok(mut solver) = DefaultSolver::new(&pmat, &q, &amat, &b, &cones, settings(p)) else {
+        return (QpOutcome::NumericalError, 0.0);
+    };
+    solver.solve();
+    let sol = &solver.solution;
+    let outcome = match sol.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => QpOutcome::Solved,
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+            QpOutcome::Infeasible
+        }
+        SolverStatus::MaxIterations | SolverStatus::MaxTime => QpOutcome::Timeout,
+        _ => QpOutcome::NumericalError,
+    };
+    if outcome != QpOutcome::Solved || sol.x.iter().any(|v| !v.is_finite()) {
+        return (outcome, 0.0);
+    }
+    for (i, ui) in u.iter_mut().enumerate() {
+        *ui = Vec2::new(sol.x[2 * i], sol.x[2 * i + 1]);
+    }
+    let t = if relaxed {
+        sol.x[slack_col].max(0.0)
+    } else {
+        0.0
+    };
+    // Check every row and the speed bound ourselves; clip tiny speed overshoots.
+    for ui in u.iter_mut() {
+        let s = ui.norm();
+        if s > alpha {
+            if s > alpha * (1.0 + 1e-4) + p.accept_violation {
+                return (QpOutcome::NumericalError, 0.0);
+            }
+            *ui *= alpha / s;
+        }
+    }
+    for r in rows {
+        let allow = if relaxed && r.kind == RowKind::Connectivity {
+            t
+        } else {
+            0.0
+        };
+        let scale = 1.0 + r.a_i.norm() + r.a_j.norm() + r.rhs.abs();
+        if r.slack(u) + allow < -p.accept_violation * scale {
+            for v in u.iter_mut() {
+                *v = Vec2::zeros();
+            }
+            return (QpOutcome::NumericalError, 0.0);
+        }
+    }
+    (QpOutcome::Solved, t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cbf::{collision_row, obstacle_row};
+    use proptest::prelude::*;
+
+    #[test]
+    fn equals_u_ref_when_nothing_binds() {
+        let u_ref = [Vec2::new(0.1, 0.0), Vec2::new(-0.05, 0.1)];
+        let rows = [collision_row(
+            0,
+            1,
+            Vec2::new(0.0, 0.0),
+            Vec2::new(2.0, 0.0),
+            0.28,
+            1.0,
+        )];
+        let mut u = [Vec2::zeros(); 2];
+        let (o, _) = solve(&u_ref, &rows, 0.2, &QpParams::default(), &mut u);
+        assert_eq!(o, QpOutcome::Solved);
+        for (a, b) in u.iter().zip(&u_ref) {
+            assert!((a - b).norm() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn speed_bound_projects_u_ref() {
+        let u_ref = [Vec2::new(3.0, 4.0)];
+        let mut u = [Vec2::zeros()];
+        let (o, _) = solve(&u_ref, &[], 0.2, &QpParams::default(), &mut u);
+        assert_eq!(o, QpOutcome::Solved);
+        assert!((u[0] - Vec2::new(0.12, 0.16)).norm() < 1e-5);
+    }
+
+    #[test]
+    fn infeasible_links_recover_and_safety_stays_hard() {
+        // One link row demanding more than the speed bound allows: hard QP infeasible.
+        let link = CbfRow {
+            kind: RowKind::Connectivity,
+            i: 0,
+            a_i: Vec2::new(1.0, 0.0),
+            j: None,
+            a_j: Vec2::zeros(),
+            rhs: 1.0,
+        };
+        let mut u = [Vec2::zeros()];
+        let (o, t) = solve(&[Vec2::zeros()], &[link], 0.2, &QpParams::default(), &mut u);
+        assert_eq!(o, QpOutcome::Recovered);
+        assert!((u[0] - Vec2::new(0.2, 0.0)).norm() < 1e-4, "{:?}", u[0]);
+        assert!((t - 0.8).abs() < 1e-3);
+        // An obstacle row that cannot hold is never relaxed.
+        let obs = obstacle_row(0, Vec2::zeros(), Vec2::new(0.1, 0.0), 0.5, 10.0);
+        let (o, _) = solve(&[Vec2::zeros()], &[obs], 0.01, &QpParams::default(), &mut u);
+        assert_eq!(o, QpOutcome::Infeasible);
+        assert_eq!(u[0], Vec2::zeros());
+    }
+
+    proptest! {
+        #[test]
+        fn solutions_satisfy_every_row(pts in proptest::collection::vec((-2.0f64..2.0, -2.0f64..2.0, -0.3f64..0.3, -0.3f64..0.3), 2..7)) {
+            let x: Vec<Vec2> = pts.iter().map(|p| Vec2::new(p.0, p.1)).collect();
+            let u_ref: Vec<Vec2> = pts.iter().map(|p| Vec2::new(p.2, p.3)).collect();
+            let mut rows = vec![];
+            for i in 0..x.len() {
+                for j in 0..i {
+                    if (x[i] - x[j]).norm() > 0.3 {
+                        rows.push(collision_row(i, j, x[i], x[j], 0.28, 1.0));
+                    }
+                }
+            }
+            let mut u = vec![Vec2::zeros(); x.len()];
+            let (o, _) = solve(&u_ref, &rows, 0.2, &QpParams::default(), &mut u);
+            prop_assert!(o.is_usable(), "{:?}", o);
+            for r in &rows {
+                prop_assert!(r.slack(&u) >= -1e-4, "row violated by {}", r.slack(&u));
+            }
+            for ui in &u {
+                prop_assert!(ui.norm() <= 0.2 + 1e-9);
+            }
+        }
+    }
+}

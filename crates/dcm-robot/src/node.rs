@@ -1,0 +1,417 @@
+//! The robot's protocol logic without sockets: checks each datagram, drives the backend, runs
+//! the watchdog, and builds Telemetry and Heartbeat packets. Time is injected.
+
+use std::time::Duration;
+
+use dcm_wire::{
+    BROADCAST_ID, Command, Header, Heartbeat, MAX_PACKET, MAX_PEERS, Message, NodeState, Packet,
+    PeerRssi, RxCounters, SeqTracker, SeqVerdict, Telemetry, decode, encode,
+};
+
+use crate::DEFAULT_MAX_WHEEL;
+use crate::backend::{BackendError, RobotBackend};
+use crate::saturate::saturate;
+use crate::watchdog::{CommandWatchdog, WatchdogAction};
+
+/// Settings of a [`RobotNode`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NodeConfig {
+    /// This robot's id (`0..=0xFFFE`).
+    pub robot_id: u16,
+    /// Command watchdog timeout (default 250 ms).
+    pub timeout: Duration,
+    /// Wheel-speed limit in units; faster commands are scaled down keeping direction.
+    pub max_wheel: i16,
+    /// Telemetry period (default 50 ms = 20 Hz).
+    pub telemetry_period: Duration,
+    /// Heartbeat period (default 200 ms = 5 Hz).
+    pub heartbeat_period: Duration,
+    /// Forget the base's sequence stream after this long without an accepted packet (1 s).
+    pub resync_after: Duration,
+    /// First sequence number this robot sends.
+    pub initial_seq: u32,
+}
+
+impl NodeConfig {
+    /// Defaults of PROTOCOL.md section 5 for robot `robot_id`.
+    pub fn new(robot_id: u16) -> Self {
+        Self {
+            robot_id,
+            timeout: CommandWatchdog::DEFAULT_TIMEOUT,
+            max_wheel: DEFAULT_MAX_WHEEL,
+            telemetry_period: Duration::from_millis(50),
+            heartbeat_period: Duration::from_millis(200),
+            resync_after: Duration::from_secs(1),
+            initial_seq: 0,
+        }
+    }
+}
+
+/// Counters of a [`RobotNode`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct NodeStats {
+    /// Receive counters (accepted, each reject reason, lost).
+    pub rx: RxCounters,
+    /// Commands that set wheel speeds.
+    pub commands_applied: u64,
+    /// Stop packets and brake commands acted on.
+    pub stops_commanded: u64,
+    /// Stops caused by the watchdog.
+    pub watchdog_stops: u64,
+    /// Telemetry packets handed to the sender.
+    pub telemetry_sent: u64,
+    /// Heartbeat packets handed to the sender.
+    pub heartbeats_sent: u64,
+    /// Failed backend calls.
+    pub backend_errors: u64,
+    /// Packets that could not be encoded (e.g. non-finite odometry).
+    pub encode_errors: u64,
+    /// Failed socket sends.
+    pub send_errors: u64,
+}
+
+/// Sends one encoded datagram to the base station.
+pub type SendFn<'a> = dyn FnMut(&[u8]) -> std::io::Result<()> + 'a;
+
+/// The robot client's state machine.
+#[derive(Debug)]
+pub struct RobotNode<B> {
+    cfg: NodeConfig,
+    backend: B,
+    watchdog: CommandWatchdog,
+    rx_seq: SeqTracker,
+    last_accept: Option<Duration>,
+    tx_seq: u32,
+    state: NodeState,
+    base_state: Option<NodeState>,
+    echo_ts: u64,
+    next_telemetry: Duration,
+    next_heartbeat: Duration,
+    /// A stop that failed and is retried at every tick, with the state to report once done.
+    stop_pending: Option<NodeState>,
+    peers: Vec<PeerRssi>,
+    stats: NodeStats,
+}
+
+fn micros(t: Duration) -> u64 {
+    u64::try_from(t.as_micros()).unwrap_or(u64::MAX)
+}
+
+fn next_slot(prev: Duration, period: Duration, now: Duration) -> Duration {
+    let next = prev.saturating_add(period);
+    if next <= now {
+        now.saturating_add(period)
+    } else {
+        next
+    }
+}
+
+impl<B: RobotBackend> RobotNode<B> {
+    /// A node in state Idle; the first Telemetry and Heartbeat go out at the first tick.
+    pub fn new(cfg: NodeConfig, backend: B) -> Self {
+        Self {
+            cfg,
+            backend,
+            watchdog: CommandWatchdog::new(cfg.timeout),
+            rx_seq: SeqTracker::new(),
+            last_accept: None,
+            tx_seq: cfg.initial_seq,
+            state: NodeState::Idle,
+            base_state: None,
+            echo_ts: 0,
+            next_telemetry: Duration::ZERO,
+            next_heartbeat: Duration::ZERO,
+            stop_pending: None,
+            peers: Vec::with_capacity(MAX_PEERS),
+            stats: NodeStats::default(),
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &NodeConfig {
+        &self.cfg
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> &NodeStats {
+        &self.stats
+    }
+
+    /// This robot's reported state.
+    pub fn state(&self) -> NodeState {
+        self.state
+    }
+
+    /// State of the base station from its last Heartbeat.
+    pub fn base_state(&self) -> Option<NodeState> {
+        self.base_state
+    }
+
+    /// The backend.
+    pub fn backend(&self) -> &B {
+        &self.backend
+    }
+
+    /// The backend, mutably.
+    pub fn backend_mut(&mut self) -> &mut B {
+        &mut self.backend
+    }
+
+    /// Consumes the node, returning the backend.
+    pub fn into_backend(self) -> B {
+        self.backend
+    }
+
+    /// Counts a datagram dropped because of its source address.
+    pub fn count_foreign_source(&mut self) {
+        self.stats.rx.foreign_source += 1;
+    }
+
+    /// The earliest instant at which [`RobotNode::on_tick`] has work: next Telemetry, next
+    /// Heartbeat, or the watchdog deadline.
+    pub fn next_wakeup(&self) -> Duration {
+        let mut t = self.next_telemetry.min(self.next_heartbeat);
+        if let Some(d) = self.watchdog.deadline() {
+            t = t.min(d);
+        }
+        t
+    }
+
+    /// Handles one received datagram at `now`. Returns the kind acted upon, or `None` if the
+    /// datagram was dropped (and counted).
+    pub fn on_datagram(&mut self, now: Duration, bytes: &[u8]) -> Option<dcm_wire::Kind> {
+        let packet = match decode(bytes) {
+            Ok(p) => p,
+            Err(e) => {
+                self.stats.rx.record_decode_error(&e);
+                tracing::debug!(error = %e, len = bytes.len(), "dropped datagram");
+                return None;
+            }
+        };
+        let header = packet.header;
+        let kind = packet.message.kind();
+        let broadcast = header.robot_id == BROADCAST_ID;
+        let broadcast_ok = matches!(packet.message, Message::Stop(_) | Message::Heartbeat(_));
+        if header.robot_id != self.cfg.robot_id && !(broadcast && broadcast_ok) {
+            self.stats.rx.wrong_robot += 1;
+            return None;
+        }
+        if let Message::Telemetry(_) = packet.message {
+            self.stats.rx.unexpected_kind += 1;
+            return None;
+        }
+        if self
+            .last_accept
+            .is_some_and(|t| now.saturating_sub(t) >= self.cfg.resync_after)
+        {
+            self.rx_seq.reset();
+        }
+        let verdict = if broadcast {
+            SeqVerdict::Accepted { lost: 0 }
+        } else {
+            self.rx_seq.check(header.seq)
+        };
+        if let Message::Stop(_) = packet.message {
+            // A Stop is honoured whatever its sequence number.
+            self.stats.rx.accepted += 1;
+            if let SeqVerdict::Accepted { lost } = verdict {
+                self.stats.rx.lost += u64::from(lost);
+                self.accepted_at(now, &header);
+            }
+            self.stats.stops_commanded += 1;
+            self.advance(now);
+            self.watchdog.on_stop();
+            self.stop_motors(NodeState::Stopped);
+            return Some(kind);
+        }
+        self.stats.rx.record_seq(verdict);
+        if !verdict.is_accepted() {
+            return None;
+        }
+        self.accepted_at(now, &header);
+        match packet.message {
+            Message::Command(cmd) => self.apply_command(now, &cmd),
+            Message::Heartbeat(hb) => self.base_state = Some(hb.state),
+            Message::Telemetry(_) | Message::Stop(_) => {}
+        }
+        Some(kind)
+    }
+
+    fn accepted_at(&mut self, now: Duration, header: &Header) {
+        self.last_accept = Some(now);
+        self.echo_ts = header.timestamp_us;
+    }
+
+    /// Brings the backend's clock to `now` so a speed change takes effect exactly then.
+    fn advance(&mut self, now: Duration) {
+        if let Err(e) = self.backend.advance(now) {
+            self.backend_error("advance", &e);
+        }
+    }
+
+    fn apply_command(&mut self, now: Duration, cmd: &Command) {
+        self.advance(now);
+        if cmd.stop {
+            self.stats.stops_commanded += 1;
+            self.watchdog.on_stop();
+            self.stop_motors(NodeState::Idle);
+            return;
+        }
+        let (left, right) = saturate(cmd.left, cmd.right, self.cfg.max_wheel);
+        match self.backend.set_wheel_speeds(left, right) {
+            Ok(()) => {
+                self.watchdog.on_command(now, cmd.validity_ms);
+                self.stop_pending = None;
+                self.state = NodeState::Active;
+                self.stats.commands_applied += 1;
+            }
+            Err(e) => {
+                self.backend_error("set_wheel_speeds", &e);
+                self.watchdog.on_stop();
+                self.stop_motors(NodeState::Fault);
+                self.state = NodeState::Fault;
+            }
+        }
+    }
+
+    fn backend_error(&mut self, what: &str, e: &BackendError) {
+        self.stats.backend_errors += 1;
+        tracing::warn!(call = what, error = %e, "backend call failed");
+    }
+
+    /// Stops the motors; on failure retries at every tick and reports Fault.
+    fn stop_motors(&mut self, then: NodeState) {
+        match self.backend.stop() {
+            Ok(()) => {
+                self.stop_pending = None;
+                self.state = then;
+            }
+            Err(e) => {
+                self.backend_error("stop", &e);
+                self.stop_pending = Some(then);
+                self.state = NodeState::Fault;
+            }
+        }
+    }
+
+    /// Periodic work at `now`: advance the backend, run the watchdog, send Telemetry and
+    /// Heartbeat when due. `send` delivers one datagram to the base station.
+    pub fn on_tick(&mut self, now: Duration, send: &mut SendFn<'_>) {
+        self.advance(now);
+        if let Some(then) = self.stop_pending {
+            self.stop_motors(then);
+        }
+        if self.watchdog.poll(now) == WatchdogAction::StopNow {
+            self.stats.watchdog_stops += 1;
+            tracing::info!("no valid command within the timeout: motors stopped");
+            self.stop_motors(NodeState::Idle);
+        }
+        if now >= self.next_telemetry {
+            self.send_telemetry(now, send);
+            self.next_telemetry = next_slot(self.next_telemetry, self.cfg.telemetry_period, now);
+        }
+        if now >= self.next_heartbeat {
+            self.send_heartbeat(now, send);
+            self.next_heartbeat = next_slot(self.next_heartbeat, self.cfg.heartbeat_period, now);
+        }
+    }
+
+    /// Stops the motors and sends a final Heartbeat ShuttingDown. Call before exiting.
+    pub fn shutdown(&mut self, now: Duration, send: &mut SendFn<'_>) -> Result<(), BackendError> {
+        self.watchdog.on_stop();
+        let result = self.backend.stop();
+        if let Err(e) = &result {
+            self.backend_error("stop", e);
+        }
+        self.state = NodeState::ShuttingDown;
+        self.send_heartbeat(now, send);
+        result
+    }
+
+    fn send_telemetry(&mut self, now: Duration, send: &mut SendFn<'_>) {
+        let odo = match self.backend.read_odometry() {
+            Ok(o) => o,
+            Err(e) => {
+                self.backend_error("read_odometry", &e);
+                return;
+            }
+        };
+        let battery_mv = match self.backend.read_battery_mv() {
+            Ok(b) => b.filter(|&v| v != u16::MAX),
+            Err(e) => {
+                self.backend_error("read_battery_mv", &e);
+                None
+            }
+        };
+        let mut peers = std::mem::take(&mut self.peers);
+        if let Err(e) = self.backend.read_peer_rssi(&mut peers) {
+            self.backend_error("read_peer_rssi", &e);
+            peers.clear();
+        }
+        if peers.len() > MAX_PEERS {
+            // Keep the freshest readings.
+            peers.sort_by_key(|p| p.age_ms);
+            peers.truncate(MAX_PEERS);
+        }
+        let telemetry = Telemetry {
+            x_m: odo.x_m as f32,
+            y_m: odo.y_m as f32,
+            theta_rad: odo.theta_rad as f32,
+            left_speed: odo.left_speed,
+            right_speed: odo.right_speed,
+            battery_mv,
+            peers,
+        };
+        let packet = Packet::new(self.next_header(now), Message::Telemetry(telemetry));
+        if self.transmit(&packet, send) {
+            self.stats.telemetry_sent += 1;
+        }
+        // Keep the peer buffer for the next report (no allocation per Telemetry).
+        if let Message::Telemetry(t) = packet.message {
+            self.peers = t.peers;
+        }
+    }
+
+    fn send_heartbeat(&mut self, now: Duration, send: &mut SendFn<'_>) {
+        let heartbeat = Heartbeat {
+            state: self.state,
+            echo_timestamp_us: self.echo_ts,
+        };
+        let packet = Packet::new(self.next_header(now), Message::Heartbeat(heartbeat));
+        if self.transmit(&packet, send) {
+            self.stats.heartbeats_sent += 1;
+        }
+    }
+
+    fn next_header(&self, now: Duration) -> Header {
+        Header {
+            robot_id: self.cfg.robot_id,
+            flags: 0,
+            seq: self.tx_seq,
+            timestamp_us: micros(now),
+        }
+    }
+
+    /// Encodes and sends; advances the sequence number once encoded. `true` if handed to the
+    /// socket.
+    fn transmit(&mut self, packet: &Packet, send: &mut SendFn<'_>) -> bool {
+        let mut buf = [0u8; MAX_PACKET];
+        let n = match encode(packet, &mut buf) {
+            Ok(n) => n,
+            Err(e) => {
+                self.stats.encode_errors += 1;
+                tracing::warn!(error = %e, "cannot encode outgoing packet");
+                return false;
+            }
+        };
+        self.tx_seq = self.tx_seq.wrapping_add(1);
+        match send(buf.get(..n).unwrap_or(&[])) {
+            Ok(()) => true,
+            Err(e) => {
+                self.stats.send_errors += 1;
+                tracing::debug!(error = %e, "send failed");
+                false
+            }
+        }
+    }
+}

@@ -1,0 +1,71 @@
+//! Sizes, offsets and constants of the wire format (see `docs/PROTOCOL.md`, section "Layout").
+//! All multi-byte fields are little-endian.
+
+/// The two magic bytes that start every packet: ASCII `"DK"` (0x44 0x4B).
+pub const MAGIC: [u8; 2] = *b"DK";
+
+/// The protocol version this crate speaks. A packet with any other version is rejected.
+pub const VERSION: u8 = 1;
+
+/// Size of the fixed header in bytes (magic through payload length).
+pub const HEADER_LEN: usize = 22;
+
+/// Size of the trailing CRC-32 in bytes.
+pub const CRC_LEN: usize = 4;
+
+/// Bytes that every packet carries besides its payload: header plus CRC.
+pub const OVERHEAD: usize = HEADER_LEN + CRC_LEN;
+
+/// Largest datagram any receiver accepts, in bytes. Longer datagrams are rejected as oversized.
+/// Receivers should read into a buffer of at least `MAX_PACKET + 1` bytes so that an oversized
+/// datagram is recognised rather than silently truncated by the socket.
+pub const MAX_PACKET: usize = 512;
+
+/// Largest payload length a header may declare, in bytes.
+pub const MAX_PAYLOAD: usize = MAX_PACKET - OVERHEAD;
+
+/// Most per-peer RSSI entries one Telemetry packet may carry.
+pub const MAX_PEERS: usize = 64;
+
+/// Robot id meaning "every robot". Only Stop and Heartbeat packets may be addressed to it.
+pub const BROADCAST_ID: u16 = 0xFFFF;
+
+/// Speed unit of the Khepera IV motor controller, in mm/s per unit (one encoder pulse per 10 ms).
+pub const SPEED_UNIT_MM_S: f64 = 0.6781;
+
+/// Byte offsets of the header fields from the start of the packet.
+pub mod offset {
+    /// Magic, 2 bytes.
+    pub const MAGIC: usize = 0;
+    /// Protocol version, u8.
+    pub const VERSION: usize = 2;
+    /// Message kind, u8.
+    pub const KIND: usize = 3;
+    /// Robot id, u16.
+    pub const ROBOT_ID: usize = 4;
+    /// Header flags, u16.
+    pub const FLAGS: usize = 6;
+    /// Sequence number, u32.
+    pub const SEQ: usize = 8;
+    /// Sender timestamp in microseconds, u64.
+    pub const TIMESTAMP: usize = 12;
+    /// Payload length in bytes, u16.
+    pub const PAYLOAD_LEN: usize = 20;
+}
+
+/// Payload length of a Command.
+pub const COMMAND_LEN: usize = 8;
+/// Payload length of a Telemetry packet without peer entries.
+pub const TELEMETRY_FIXED_LEN: usize = 20;
+/// Size of one per-peer RSSI entry inside Telemetry.
+pub const PEER_ENTRY_LEN: usize = 6;
+/// Payload length of a Heartbeat.
+pub const HEARTBEAT_LEN: usize = 10;
+/// Payload length of a Stop.
+pub const STOP_LEN: usize = 2;
+
+/// Bit 0 of the Command flags byte: brake (stop the motors, ignore the speeds).
+pub const COMMAND_FLAG_STOP: u8 = 0x01;
+
+/// Battery field value meaning "not measured".
+pub const BATTERY_UNKNOWN: u16 = 0xFFFF;

@@ -101,6 +101,7 @@ pub struct Posterior {
 }
 
 /// The online GP with a bounded active set (see the module docs).
+#[derive(Clone)]
 pub struct OnlineGp {
     params: GpParams,
     /// Active inputs, `len() == q`.

@@ -14,6 +14,9 @@ use crate::qp::{QpOutcome, QpParams, solve};
 use serde::Deserialize;
 use std::time::Instant;
 
+/// Added to the weight of an edge the model does not certify (h < 0 in a direction).
+pub const UNCERTIFIED_PENALTY: f64 = 1e9;
+
 /// Control parameters of the method (the paper leaves gamma and alpha open).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -114,10 +117,21 @@ impl StepPlanner {
         self.n == 0
     }
 
-    /// Runs one step. `candidate[i * n + j]` (symmetric) says whether the pair is an edge of
-    /// the current strong-connectivity graph G. The previous step's tree edges whose barrier
-    /// is still non-negative in both directions stay candidates too (hysteresis: a noisy
-    /// reading alone does not drop a certified link). `obstacles` are sphere centres.
+    /// Runs one step. `measured[i * n + j]` (symmetric) says whether the pair is an edge of
+    /// the strong-connectivity graph as measured now (both readings >= eps). The candidate
+    /// graph G of the tree is the union of
+    /// - the measured edges,
+    /// - the pairs the model certifies (h >= 0 in both directions), and
+    /// - the previous step's tree edges (the maintained tree stays a candidate until a
+    ///   cheaper spanning tree replaces it, so one noisy reading cannot drop a link; if its h
+    ///   has become negative the QP's rows, or recovery, restore it).
+    ///
+    /// Certified edges come first: an uncertified edge's weight is raised by
+    /// [`UNCERTIFIED_PENALTY`], so the tree uses an uncertified edge only when no spanning
+    /// tree of certified edges exists (the paper's weight rule orders edges within each class;
+    /// across classes it would let a large predicted hdot buy an edge whose h < 0).
+    ///
+    /// Once the tree spans the team it keeps spanning. `obstacles` are sphere centres.
     /// Writes the controls to `u` (zero unless the outcome is usable).
     #[allow(clippy::too_many_arguments)]
     pub fn step(
@@ -125,7 +139,7 @@ impl StepPlanner {
         model: &mut dyn LinkModel,
         x: &[Vec2],
         u_ref: &[Vec2],
-        candidate: &[bool],
+        measured: &[bool],
         obstacles: &[Vec2],
         p: &ControlParams,
         u: &mut [Vec2],
@@ -137,12 +151,10 @@ impl StepPlanner {
         self.queries.clear();
         for i in 0..n {
             for j in i + 1..n {
-                if candidate[i * n + j] || self.prev_tree[i * n + j] {
-                    self.pair_index[i * n + j] = self.pairs.len();
-                    self.pairs.push((i, j));
-                    self.queries.push(LinkQuery { tx: x[i], rx: x[j] });
-                    self.queries.push(LinkQuery { tx: x[j], rx: x[i] });
-                }
+                self.pair_index[i * n + j] = self.pairs.len();
+                self.pairs.push((i, j));
+                self.queries.push(LinkQuery { tx: x[i], rx: x[j] });
+                self.queries.push(LinkQuery { tx: x[j], rx: x[i] });
             }
         }
         self.evals.clear();
@@ -153,15 +165,25 @@ impl StepPlanner {
         self.edges.clear();
         for (k, &(i, j)) in self.pairs.iter().enumerate() {
             let (eij, eji) = (&self.evals[2 * k], &self.evals[2 * k + 1]);
-            if !candidate[i * n + j] && (eij.h < 0.0 || eji.h < 0.0) {
-                continue; // an old tree edge no longer certified and not measured strong
+            let certified = eij.h >= 0.0 && eji.h >= 0.0;
+            if !(measured[i * n + j] || certified || self.prev_tree[i * n + j]) {
+                continue;
             }
             let w = -(link_margin(eij, u_ref[i], u_ref[j], p.gamma)
                 + link_margin(eji, u_ref[j], u_ref[i], p.gamma));
+            let w = if w.is_finite() {
+                w
+            } else {
+                UNCERTIFIED_PENALTY
+            };
             self.edges.push(Edge {
                 a: i,
                 b: j,
-                w: if w.is_finite() { w } else { f64::MAX },
+                w: if certified {
+                    w
+                } else {
+                    w + UNCERTIFIED_PENALTY
+                },
             });
         }
         report.spanning = minimum_spanning_tree(n, &mut self.edges, &mut self.uf, &mut report.tree);

@@ -1,1 +1,217 @@
-fn main(){}
+//! `dcm-sim`: offline experiments (see `dcm-sim --help`).
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use dcm_sim::run::{Method, build_env, run, truth_of};
+use dcm_sim::{csv, plot, sweep};
+use dcm_world::World;
+use dcm_world::scenario::Scenario;
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(
+    name = "dcm-sim",
+    about = "Offline lockstep experiments of DCM and MCCST on a DCM-RSSI world"
+)]
+struct Cli {
+    /// World folder in the DCM-RSSI format (default: the shipped dataset).
+    #[arg(long, global = true)]
+    world: Option<PathBuf>,
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// One scenario with one or more methods: per-step CSV and PNG plots.
+    Experiment {
+        /// Scenario file.
+        #[arg(long, default_value = "config/paper-5.toml")]
+        scenario: PathBuf,
+        /// Methods: dcm, mccst-<R_c> (e.g. mccst-0.7), or `all` (dcm, mccst-0.7, mccst-1.2).
+        #[arg(long, default_value = "all", value_delimiter = ',')]
+        methods: Vec<String>,
+        /// Override the scenario's step count.
+        #[arg(long)]
+        steps: Option<usize>,
+        /// Override the scenario's truth (`smooth` or `nearest`).
+        #[arg(long)]
+        truth: Option<String>,
+        /// Output folder.
+        #[arg(long, default_value = "results/experiment")]
+        out: PathBuf,
+    },
+    /// Team sizes x seeded trials x methods: a summary table and error-bar plots.
+    Sweep {
+        /// Base scenario (parameters; robots are replaced by random teams).
+        #[arg(long, default_value = "config/paper-5.toml")]
+        scenario: PathBuf,
+        /// Team sizes.
+        #[arg(long, default_value = "5,10,15,20", value_delimiter = ',')]
+        sizes: Vec<usize>,
+        /// Trials per team size.
+        #[arg(long, default_value_t = 10)]
+        trials: usize,
+        /// Methods (as for `experiment`).
+        #[arg(long, default_value = "all", value_delimiter = ',')]
+        methods: Vec<String>,
+        /// Override the step count.
+        #[arg(long)]
+        steps: Option<usize>,
+        /// Override the truth (`smooth` or `nearest`).
+        #[arg(long)]
+        truth: Option<String>,
+        /// Worker threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Output folder.
+        #[arg(long, default_value = "results/sweep")]
+        out: PathBuf,
+    },
+}
+
+fn parse_methods(v: &[String]) -> Result<Vec<Method>> {
+    let mut out = vec![];
+    for m in v {
+        match m.as_str() {
+            "all" => out.extend([Method::Dcm, Method::Mccst(0.7), Method::Mccst(1.2)]),
+            "dcm" => out.push(Method::Dcm),
+            s if s.starts_with("mccst-") => {
+                let r: f64 = s["mccst-".len()..]
+                    .parse()
+                    .with_context(|| format!("method `{s}`: R_c is not a number"))?;
+                anyhow::ensure!(r.is_finite() && r > 0.0, "method `{s}`: R_c must be > 0");
+                out.push(Method::Mccst(r));
+            }
+            s => anyhow::bail!("unknown method `{s}` (dcm, mccst-<R_c>, all)"),
+        }
+    }
+    Ok(out)
+}
+
+fn load_scenario(path: &std::path::Path, steps: Option<usize>, truth: &Option<String>) -> Result<Scenario> {
+    let mut s = Scenario::load(path)?;
+    if let Some(k) = steps {
+        s.steps = k;
+    }
+    if let Some(t) = truth {
+        s.truth = match t.as_str() {
+            "smooth" => dcm_world::TruthKind::Smooth,
+            "nearest" => dcm_world::TruthKind::Nearest,
+            o => anyhow::bail!("unknown truth `{o}` (smooth, nearest)"),
+        };
+    }
+    Ok(s)
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    let dir = cli.world.unwrap_or_else(dcm_world::default_world_dir);
+    let world = World::load(&dir).with_context(|| format!("loading world {}", dir.display()))?;
+    let env = build_env(&world)?;
+    match cli.cmd {
+        Cmd::Experiment {
+            scenario,
+            methods,
+            steps,
+            truth,
+            out,
+        } => {
+            let s = load_scenario(&scenario, steps, &truth)?;
+            s.validate(&env.map, truth_of(&env, &s))?;
+            let methods = parse_methods(&methods)?;
+            std::fs::create_dir_all(&out)?;
+            let mut runs = vec![];
+            for m in methods {
+                let t0 = std::time::Instant::now();
+                let r = run(&env, &s, m)?;
+                let sm = r.summary();
+                println!(
+                    "{:<10} steps={} D_min={:.3} min lambda2 smooth={:.3} nearest={:.3} disconnected steps smooth={} nearest={} first loss={:?} perturbation={:.4} goal dist {:.2}->{:.2} m qp solved/recovered/stopped={:?} gp max={} ({:.1}s)",
+                    m.label(),
+                    s.steps,
+                    sm.d_min,
+                    sm.min_lambda2_smooth,
+                    sm.min_lambda2_nearest,
+                    sm.disconnected_steps_smooth,
+                    sm.disconnected_steps_nearest,
+                    sm.first_loss_smooth,
+                    sm.mean_perturbation,
+                    sm.goal_dist_start,
+                    sm.goal_dist_end,
+                    sm.outcomes,
+                    sm.gp_max,
+                    t0.elapsed().as_secs_f64()
+                );
+                csv::write(&r, s.dt, &out.join(format!("{}.csv", m.label())))?;
+                plot::trajectories(
+                    &env,
+                    &r,
+                    &s.goals(),
+                    &out.join(format!("trajectories-{}.png", m.label())),
+                )?;
+                if m == Method::Dcm {
+                    plot::prediction(
+                        &env,
+                        &r,
+                        s.barrier,
+                        s.data.eps,
+                        0,
+                        &out.join("prediction-dcm.png"),
+                    )?;
+                }
+                runs.push(r);
+            }
+            plot::metrics(&runs, s.control.r_s, s.dt, &out.join("metrics.png"))?;
+            println!("wrote {}", out.display());
+        }
+        Cmd::Sweep {
+            scenario,
+            sizes,
+            trials,
+            methods,
+            steps,
+            truth,
+            threads,
+            out,
+        } => {
+            let s = load_scenario(&scenario, steps, &truth)?;
+            let methods = parse_methods(&methods)?;
+            std::fs::create_dir_all(&out)?;
+            let t = sweep::sweep(&env, &s, &sizes, trials, &methods, threads)?;
+            let rows = sweep::aggregate(&t, s.control.r_s);
+            let md = sweep::markdown(&rows);
+            println!("{md}");
+            std::fs::write(out.join("summary.md"), &md)?;
+            let mut trials_csv = String::from(
+                "n,trial,method,d_min,min_lambda2_smooth,min_lambda2_nearest,disconnected_steps_smooth,disconnected_steps_nearest,first_loss_smooth,mean_perturbation,goal_dist_start,goal_dist_end,solved,recovered,stopped,gp_max\n",
+            );
+            for x in &t {
+                let m = &x.summary;
+                trials_csv.push_str(&format!(
+                    "{},{},{},{:.4},{:.4},{:.4},{},{},{},{:.5},{:.3},{:.3},{},{},{},{}\n",
+                    x.n,
+                    x.trial,
+                    x.method,
+                    m.d_min,
+                    m.min_lambda2_smooth,
+                    m.min_lambda2_nearest,
+                    m.disconnected_steps_smooth,
+                    m.disconnected_steps_nearest,
+                    m.first_loss_smooth.map_or(-1, |v| v as i64),
+                    m.mean_perturbation,
+                    m.goal_dist_start,
+                    m.goal_dist_end,
+                    m.outcomes[0],
+                    m.outcomes[1],
+                    m.outcomes[2],
+                    m.gp_max
+                ));
+            }
+            std::fs::write(out.join("trials.csv"), trials_csv)?;
+            plot::sweep(&rows, &out.join("sweep.png"))?;
+            println!("wrote {}", out.display());
+        }
+    }
+    Ok(())
+}

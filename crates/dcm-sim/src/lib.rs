@@ -1,0 +1,7 @@
+//! Offline lockstep experiments of DCM and MCCST on a DCM-RSSI world: one scenario
+//! (`experiment`) or the team-size sweep (`sweep`), with CSV and PNG output.
+
+pub mod csv;
+pub mod plot;
+pub mod run;
+pub mod sweep;

@@ -1,0 +1,357 @@
+//! A lockstep run of one scenario with one method: each step the simulated robots read every
+//! directed link (smooth truth + the real data's noise), DCM learns from the readings, the
+//! planner computes the controls, the single integrators move, and the metrics are taken
+//! against the TRUE strong-connectivity graph under both truths.
+
+use dcm_core::Vec2;
+use dcm_core::data::IngestCounts;
+use dcm_core::gp::OnlineGp;
+use dcm_core::graph::algebraic_connectivity;
+use dcm_core::link::{DiscLinkModel, GpLinkModel, LinkModel};
+use dcm_core::qp::QpOutcome;
+use dcm_core::step::{StepPlanner, StepReport, goal_seeking};
+use dcm_world::scenario::{MethodKind, Scenario, strong_adjacency};
+use dcm_world::{NearestTruth, OccupancyMap, ReadingModel, RssiField, SmoothTruth};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::time::Instant;
+
+/// The method of one run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Method {
+    /// DCM with the scenario's GP and barrier settings.
+    Dcm,
+    /// MCCST with range R_c (m).
+    Mccst(f64),
+}
+
+impl Method {
+    /// A label such as `dcm` or `mccst-0.7`.
+    pub fn label(&self) -> String {
+        match self {
+            Method::Dcm => "dcm".into(),
+            Method::Mccst(r) => format!("mccst-{r}"),
+        }
+    }
+
+    /// The scenario's own method.
+    pub fn of(s: &Scenario) -> Method {
+        match s.method {
+            MethodKind::Dcm => Method::Dcm,
+            MethodKind::Mccst => Method::Mccst(s.mccst.range),
+        }
+    }
+}
+
+/// What the world provides to a run (built once, shared by every run).
+pub struct Env {
+    /// The occupancy map.
+    pub map: OccupancyMap,
+    /// The smooth truth (also what readings scatter around).
+    pub smooth: SmoothTruth,
+    /// The paper's nearest-point truth.
+    pub nearest: NearestTruth,
+    /// The noisy reading model.
+    pub reading: ReadingModel,
+}
+
+/// One step's record.
+#[derive(Debug, Clone)]
+pub struct StepRecord {
+    /// Step index.
+    pub step: usize,
+    /// Positions at the start of the step.
+    pub x: Vec<Vec2>,
+    /// Nominal controls.
+    pub u_ref: Vec<Vec2>,
+    /// Applied controls.
+    pub u: Vec<Vec2>,
+    /// Smallest robot-robot distance.
+    pub d_min_robots: f64,
+    /// Smallest robot-to-occupied-cell distance.
+    pub d_min_obstacles: f64,
+    /// lambda_2 of the true graph under the smooth truth.
+    pub lambda2_smooth: f64,
+    /// lambda_2 of the true graph under the nearest truth.
+    pub lambda2_nearest: f64,
+    /// (1/N) sum ||u_i - u_ref_i||^2.
+    pub perturbation: f64,
+    /// GP active-set size after this step's data (0 for MCCST).
+    pub gp_size: usize,
+    /// Samples offered so far (readings >= psi).
+    pub samples_total: u64,
+    /// The planner's report.
+    pub report: StepReport,
+    /// Time of the GP update (s).
+    pub t_gp: f64,
+    /// Mean distance to the task places.
+    pub goal_dist: f64,
+}
+
+/// A finished run.
+pub struct RunResult {
+    /// The method.
+    pub method: Method,
+    /// Every step.
+    pub records: Vec<StepRecord>,
+    /// The GP after the first step's data and at the end (DCM only), for the contour plot.
+    pub gp_first: Option<OnlineGp>,
+    /// The GP at the end.
+    pub gp_last: Option<OnlineGp>,
+    /// Final positions.
+    pub final_x: Vec<Vec2>,
+}
+
+/// Summary metrics of a run (the sweep's table).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Summary {
+    /// Smallest D_min over the run (robots and obstacles).
+    pub d_min: f64,
+    /// Smallest lambda_2 (smooth truth).
+    pub min_lambda2_smooth: f64,
+    /// Smallest lambda_2 (nearest truth).
+    pub min_lambda2_nearest: f64,
+    /// Steps with lambda_2 = 0 (smooth).
+    pub disconnected_steps_smooth: usize,
+    /// Steps with lambda_2 = 0 (nearest).
+    pub disconnected_steps_nearest: usize,
+    /// First step with lambda_2 = 0 (smooth), if any.
+    pub first_loss_smooth: Option<usize>,
+    /// Mean of the per-step average control perturbation.
+    pub mean_perturbation: f64,
+    /// Mean distance to the task places at the start and the end.
+    pub goal_dist_start: f64,
+    /// Mean distance to the task places at the end.
+    pub goal_dist_end: f64,
+    /// Steps per QP outcome: solved, recovered, failed (stop).
+    pub outcomes: [usize; 3],
+    /// Largest GP size.
+    pub gp_max: usize,
+    /// Median and max step time (s).
+    pub step_time_median: f64,
+    /// Largest step time (s).
+    pub step_time_max: f64,
+}
+
+impl RunResult {
+    /// The summary metrics.
+    pub fn summary(&self) -> Summary {
+        let r = &self.records;
+        let mut s = Summary {
+            d_min: f64::INFINITY,
+            min_lambda2_smooth: f64::INFINITY,
+            min_lambda2_nearest: f64::INFINITY,
+            ..Summary::default()
+        };
+        let mut times = vec![];
+        for rec in r {
+            s.d_min = s.d_min.min(rec.d_min_robots).min(rec.d_min_obstacles);
+            s.min_lambda2_smooth = s.min_lambda2_smooth.min(rec.lambda2_smooth);
+            s.min_lambda2_nearest = s.min_lambda2_nearest.min(rec.lambda2_nearest);
+            if rec.lambda2_smooth <= 0.0 {
+                s.disconnected_steps_smooth += 1;
+                s.first_loss_smooth.get_or_insert(rec.step);
+            }
+            if rec.lambda2_nearest <= 0.0 {
+                s.disconnected_steps_nearest += 1;
+            }
+            s.mean_perturbation += rec.perturbation / r.len().max(1) as f64;
+            match rec.report.outcome {
+                Some(QpOutcome::Solved) => s.outcomes[0] += 1,
+                Some(QpOutcome::Recovered) => s.outcomes[1] += 1,
+                _ => s.outcomes[2] += 1,
+            }
+            s.gp_max = s.gp_max.max(rec.gp_size);
+            let t = &rec.report.times;
+            times.push(t.links + t.tree + t.qp + rec.t_gp);
+        }
+        times.sort_by(f64::total_cmp);
+        s.step_time_median = times.get(times.len() / 2).copied().unwrap_or(0.0);
+        s.step_time_max = times.last().copied().unwrap_or(0.0);
+        s.goal_dist_start = r.first().map_or(0.0, |x| x.goal_dist);
+        s.goal_dist_end = r.last().map_or(0.0, |x| x.goal_dist);
+        s
+    }
+}
+
+/// Runs `scenario` with `method` for `scenario.steps` steps.
+pub fn run(env: &Env, scenario: &Scenario, method: Method) -> anyhow::Result<RunResult> {
+    let n = scenario.robots.len();
+    let mut x = scenario.starts();
+    let goals = scenario.goals();
+    let c = scenario.control;
+    let eps = scenario.data.eps;
+    let obstacles = env.map.obstacle_spheres(scenario.obstacles.spacing);
+    let mut ctrl = c;
+    ctrl.r_obs = scenario.obstacle_radius();
+    let max_q = n * (n - 1);
+    let mut gp_model = match method {
+        Method::Dcm => Some(GpLinkModel::new(
+            OnlineGp::new(scenario.gp, max_q.max(1))?,
+            scenario.barrier,
+            max_q.max(1),
+        )),
+        Method::Mccst(_) => None,
+    };
+    let mut disc = DiscLinkModel {
+        range: match method {
+            Method::Mccst(r) => r,
+            Method::Dcm => 0.0,
+        },
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(scenario.seed);
+    let mut planner = StepPlanner::new(n);
+    let mut readings = vec![0.0; n * n];
+    let mut cand = vec![false; n * n];
+    let mut adj = vec![];
+    let mut u_ref = vec![Vec2::zeros(); n];
+    let mut u = vec![Vec2::zeros(); n];
+    let mut counts = IngestCounts::default();
+    let mut records = Vec::with_capacity(scenario.steps);
+    let mut gp_first = None;
+    for step in 0..scenario.steps {
+        // 1. Every robot reads every peer.
+        for i in 0..n {
+            for j in 0..n {
+                if i != j {
+                    readings[i * n + j] = match scenario.truth {
+                        // The paper's simulation: the value of the nearest real sample.
+                        dcm_world::TruthKind::Nearest => env.nearest.rssi(x[i], x[j]),
+                        // The smooth field plus a residual of the real samples nearby.
+                        dcm_world::TruthKind::Smooth => env.reading.reading(x[i], x[j], &mut rng),
+                    };
+                }
+            }
+        }
+        // 2. Data (DCM) and the candidate graph G.
+        let t_gp0 = Instant::now();
+        if let Some(m) = gp_model.as_mut() {
+            for i in 0..n {
+                for j in 0..n {
+                    if i != j {
+                        scenario.data.offer(
+                            &mut m.gp,
+                            x[i],
+                            x[j],
+                            readings[i * n + j],
+                            &mut counts,
+                        )?;
+                    }
+                }
+            }
+            m.gp.refresh();
+            if step == 0 {
+                gp_first = Some(m.gp.clone());
+            }
+        }
+        let t_gp = t_gp0.elapsed().as_secs_f64();
+        for i in 0..n {
+            for j in 0..n {
+                cand[i * n + j] = i != j
+                    && match method {
+                        Method::Dcm => readings[i * n + j] >= eps && readings[j * n + i] >= eps,
+                        Method::Mccst(r) => (x[i] - x[j]).norm() <= r + scenario.mccst.tolerance,
+                    };
+            }
+        }
+        // 3. Task controls and the step.
+        for i in 0..n {
+            u_ref[i] = goal_seeking(x[i], goals[i], scenario.task.gain, c.alpha);
+        }
+        let model: &mut dyn LinkModel = match gp_model.as_mut() {
+            Some(m) => m,
+            None => &mut disc,
+        };
+        let mut report = StepReport::default();
+        planner.step(
+            model,
+            &x,
+            &u_ref,
+            &cand,
+            &obstacles,
+            &ctrl,
+            &mut u,
+            &mut report,
+        );
+
+        // 4. Metrics on the state this step acted on.
+        let mut d_rr = f64::INFINITY;
+        for i in 0..n {
+            for j in 0..i {
+                d_rr = d_rr.min((x[i] - x[j]).norm());
+            }
+        }
+        let d_ro = x
+            .iter()
+            .map(|p| env.map.clearance(*p))
+            .fold(f64::INFINITY, f64::min);
+        strong_adjacency(&x, &env.smooth, eps, &mut adj);
+        let l2s = algebraic_connectivity(n, &adj);
+        strong_adjacency(&x, &env.nearest, eps, &mut adj);
+        let l2n = algebraic_connectivity(n, &adj);
+        let pert = u
+            .iter()
+            .zip(&u_ref)
+            .map(|(a, b)| (a - b).norm_squared())
+            .sum::<f64>()
+            / n as f64;
+        let goal_dist = x
+            .iter()
+            .zip(&goals)
+            .map(|(a, g)| (a - g).norm())
+            .sum::<f64>()
+            / n as f64;
+        records.push(StepRecord {
+            step,
+            x: x.clone(),
+            u_ref: u_ref.clone(),
+            u: u.clone(),
+            d_min_robots: d_rr,
+            d_min_obstacles: d_ro,
+            lambda2_smooth: l2s,
+            lambda2_nearest: l2n,
+            perturbation: pert,
+            gp_size: gp_model.as_ref().map_or(0, |m| m.gp.len()),
+            samples_total: counts.merged + counts.appended,
+            report,
+            t_gp,
+            goal_dist,
+        });
+        // 5. Move.
+        for i in 0..n {
+            x[i] += u[i] * scenario.dt;
+        }
+    }
+    Ok(RunResult {
+        method,
+        records,
+        gp_first,
+        gp_last: gp_model.map(|m| m.gp),
+        final_x: x,
+    })
+}
+
+/// Builds the environment of a world folder.
+pub fn build_env(world: &dcm_world::World) -> anyhow::Result<Env> {
+    let smooth = SmoothTruth::new(
+        &world.dataset,
+        &world.map,
+        dcm_world::SmoothConfig::default(),
+    )?;
+    let nearest = NearestTruth::new(&world.dataset)?;
+    let reading = ReadingModel::new(&world.dataset, smooth.clone(), dcm_world::DEFAULT_READING_K)?;
+    Ok(Env {
+        map: world.map.clone(),
+        smooth,
+        nearest,
+        reading,
+    })
+}
+
+/// The truth a scenario validates against.
+pub fn truth_of<'a>(env: &'a Env, s: &Scenario) -> &'a dyn RssiField {
+    match s.truth {
+        dcm_world::TruthKind::Smooth => &env.smooth,
+        dcm_world::TruthKind::Nearest => &env.nearest,
+    }
+}

@@ -1,0 +1,224 @@
+//! The team-size sweep (Sec. IV-B, Fig. qua): seeded random strongly connected teams with
+//! random task places, every method on the same teams, summarised per team size.
+
+use crate::run::{Env, Method, Summary, run};
+use anyhow::{Context, Result};
+use dcm_world::scenario::{Scenario, random_team};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// One trial's result.
+#[derive(Debug, Clone)]
+pub struct Trial {
+    /// Team size.
+    pub n: usize,
+    /// Trial index (the seed is derived from it).
+    pub trial: usize,
+    /// Method label.
+    pub method: String,
+    /// The run's summary.
+    pub summary: Summary,
+}
+
+/// Mean and standard deviation per (method, team size).
+#[derive(Debug, Clone)]
+pub struct SweepRow {
+    /// Method label.
+    pub method: String,
+    /// Team size.
+    pub n: usize,
+    /// Number of trials.
+    pub trials: usize,
+    /// D_min: mean, std.
+    pub d_min: (f64, f64),
+    /// Minimum lambda_2 over the run (smooth truth): mean, std.
+    pub lambda2: (f64, f64),
+    /// Mean perturbation: mean, std.
+    pub perturbation: (f64, f64),
+    /// Trials that lost strong connectivity at some step (smooth truth).
+    pub lost_smooth: usize,
+    /// Trials that lost strong connectivity at some step (nearest truth).
+    pub lost_nearest: usize,
+    /// Trials with D_min < R_s.
+    pub unsafe_trials: usize,
+    /// Fraction of the initial distance to the task places covered: mean.
+    pub progress: f64,
+    /// Steps solved in recovery mode, over all trials.
+    pub recovered_steps: usize,
+    /// Steps where the robots were stopped (QP failure), over all trials.
+    pub stopped_steps: usize,
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n;
+    (m, var.sqrt())
+}
+
+/// Aggregates trials into rows (sorted by method then size).
+pub fn aggregate(trials: &[Trial], r_s: f64) -> Vec<SweepRow> {
+    let mut keys: Vec<(String, usize)> = trials.iter().map(|t| (t.method.clone(), t.n)).collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter()
+        .map(|(method, n)| {
+            let ts: Vec<&Trial> = trials
+                .iter()
+                .filter(|t| t.method == method && t.n == n)
+                .collect();
+            let col =
+                |f: fn(&Summary) -> f64| -> Vec<f64> { ts.iter().map(|t| f(&t.summary)).collect() };
+            SweepRow {
+                method,
+                n,
+                trials: ts.len(),
+                d_min: mean_std(&col(|s| s.d_min)),
+                lambda2: mean_std(&col(|s| s.min_lambda2_smooth)),
+                perturbation: mean_std(&col(|s| s.mean_perturbation)),
+                lost_smooth: ts
+                    .iter()
+                    .filter(|t| t.summary.disconnected_steps_smooth > 0)
+                    .count(),
+                lost_nearest: ts
+                    .iter()
+                    .filter(|t| t.summary.disconnected_steps_nearest > 0)
+                    .count(),
+                unsafe_trials: ts.iter().filter(|t| t.summary.d_min < r_s - 1e-9).count(),
+                progress: mean_std(&col(|s| {
+                    if s.goal_dist_start > 0.0 {
+                        1.0 - s.goal_dist_end / s.goal_dist_start
+                    } else {
+                        0.0
+                    }
+                }))
+                .0,
+                recovered_steps: ts.iter().map(|t| t.summary.outcomes[1]).sum(),
+                stopped_steps: ts.iter().map(|t| t.summary.outcomes[2]).sum(),
+            }
+        })
+        .collect()
+}
+
+/// Runs the sweep on `threads` worker threads, printing one progress line per finished run.
+pub fn sweep(
+    env: &Env,
+    base: &Scenario,
+    sizes: &[usize],
+    trials: usize,
+    methods: &[Method],
+    threads: usize,
+) -> Result<Vec<Trial>> {
+    // Teams are drawn up front, sequentially, so the result does not depend on threads.
+    let mut jobs = vec![];
+    for &n in sizes {
+        for t in 0..trials {
+            let seed = 1000 * n as u64 + t as u64;
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let robots = random_team(
+                n,
+                &env.map,
+                &env.smooth,
+                base.data.eps,
+                base.control.r_s,
+                base.obstacle_radius() + 0.02,
+                &mut rng,
+            )
+            .with_context(|| format!("no strongly connected team of {n} found (seed {seed})"))?;
+            let mut s = base.clone();
+            s.name = format!("sweep-n{n}-t{t}");
+            s.robots = robots;
+            s.seed = seed;
+            s.validate(&env.map, &env.smooth)
+                .with_context(|| format!("generated team n={n} trial={t}"))?;
+            for m in methods {
+                jobs.push((n, t, *m, s.clone()));
+            }
+        }
+    }
+    let total = jobs.len();
+    let queue = Mutex::new(jobs.into_iter().rev().collect::<Vec<_>>());
+    let results = Mutex::new(Vec::with_capacity(total));
+    let errors = Mutex::new(Vec::new());
+    let start = Instant::now();
+    std::thread::scope(|sc| {
+        for _ in 0..threads.max(1) {
+            sc.spawn(|| {
+                loop {
+                    let job = match queue.lock() {
+                        Ok(mut q) => q.pop(),
+                        Err(_) => None,
+                    };
+                    let Some((n, t, m, s)) = job else { break };
+                    match run(env, &s, m) {
+                        Ok(r) => {
+                            let summary = r.summary();
+                            if let Ok(mut res) = results.lock() {
+                                res.push(Trial {
+                                    n,
+                                    trial: t,
+                                    method: m.label(),
+                                    summary,
+                                });
+                                let done = res.len();
+                                let el = start.elapsed().as_secs_f64();
+                                eprintln!(
+                                    "[{done:>3}/{total}] n={n:<2} trial={t} {:<10} min lambda2={:.3} D_min={:.3} pert={:.4}  ({:.0}s elapsed, ~{:.0}s left)",
+                                    m.label(),
+                                    summary.min_lambda2_smooth,
+                                    summary.d_min,
+                                    summary.mean_perturbation,
+                                    el,
+                                    el / done as f64 * (total - done) as f64
+                                );
+                            }
+                        }
+                        Err(e) => {
+                            if let Ok(mut es) = errors.lock() {
+                                es.push(format!("n={n} trial={t} {}: {e:#}", m.label()));
+                            }
+                        }
+                    }
+                }
+            });
+        }
+    });
+    let errors = errors.into_inner().unwrap_or_default();
+    if let Some(e) = errors.first() {
+        anyhow::bail!("{} runs failed, first: {e}", errors.len());
+    }
+    let mut out = results.into_inner().unwrap_or_default();
+    out.sort_by(|a, b| (a.n, a.trial, &a.method).cmp(&(b.n, b.trial, &b.method)));
+    Ok(out)
+}
+
+/// The sweep's Markdown table.
+pub fn markdown(rows: &[SweepRow]) -> String {
+    let mut s = String::from(
+        "| method | N | trials | D_min (m) | min lambda_2 smooth | lost (smooth) | lost (nearest) | perturbation | progress | recovery steps | stop steps |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        s.push_str(&format!(
+            "| {} | {} | {} | {:.3} ± {:.3} | {:.3} ± {:.3} | {}/{} | {}/{} | {:.4} ± {:.4} | {:.0}% | {} | {} |\n",
+            r.method,
+            r.n,
+            r.trials,
+            r.d_min.0,
+            r.d_min.1,
+            r.lambda2.0,
+            r.lambda2.1,
+            r.lost_smooth,
+            r.trials,
+            r.lost_nearest,
+            r.trials,
+            r.perturbation.0,
+            r.perturbation.1,
+            100.0 * r.progress,
+            r.recovered_steps,
+            r.stopped_steps
+        ));
+    }
+    s
+}

@@ -1,0 +1,105 @@
+//! Controller health: [`ControllerStatus`] (published by the controller every tick).
+
+use iceoryx2::prelude::*;
+
+use super::{Header, MAX_ROBOTS, bounded, push_bounded, zeroable_message};
+use crate::MsgError;
+
+/// How the controller's last step ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum StepOutcome {
+    /// The QP was solved and its command sent.
+    Solved = 0,
+    /// The QP failed but a recovery (e.g. relaxed re-solve) produced a command.
+    Recovered = 1,
+    /// No safe command: all robots were told to stop.
+    FallbackStop = 2,
+    /// Inputs missing or stale (no states or no model yet): all robots were told to stop.
+    NoInput = 3,
+    /// The controller is shutting down.
+    Shutdown = 4,
+}
+
+impl TryFrom<u32> for StepOutcome {
+    type Error = MsgError;
+
+    fn try_from(value: u32) -> Result<Self, MsgError> {
+        match value {
+            0 => Ok(Self::Solved),
+            1 => Ok(Self::Recovered),
+            2 => Ok(Self::FallbackStop),
+            3 => Ok(Self::NoInput),
+            4 => Ok(Self::Shutdown),
+            _ => Err(MsgError::UnknownValue {
+                field: "ControllerStatus.outcome",
+                value,
+            }),
+        }
+    }
+}
+
+/// Controller counters and its current spanning tree (336 bytes).
+/// Service [`crate::services::STATUS`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("dcm::v1::ControllerStatus")]
+pub struct ControllerStatus {
+    /// Magic, version, sequence, publish time.
+    pub header: Header,
+    /// Control ticks since start.
+    pub tick: u64,
+    /// Ticks whose step overran its deadline.
+    pub deadline_misses: u64,
+    /// QP solves that failed.
+    pub qp_failures: u64,
+    /// Failed solves that a recovery turned into a command.
+    pub recoveries: u64,
+    /// `header.seq` of the model snapshot used in the last step (0: none yet).
+    pub model_seq: u64,
+    /// Age of that model at the last step (ms, saturated).
+    pub model_age_ms: u32,
+    /// Number of valid edges at the start of `tree`.
+    pub tree_count: u32,
+    /// Edges `[i, j]` (robot ids) of the spanning tree used in the last step.
+    pub tree: [[u16; 2]; MAX_ROBOTS],
+    /// Duration of the last step (us, saturated).
+    pub last_step_us: u32,
+    /// A [`StepOutcome`] as `u32`; read it with [`ControllerStatus::outcome`].
+    pub outcome: u32,
+}
+
+zeroable_message!(ControllerStatus, "ControllerStatus");
+
+impl ControllerStatus {
+    /// The valid tree edges, or [`MsgError::CountOverflow`] if `tree_count` exceeds
+    /// [`MAX_ROBOTS`].
+    pub fn tree(&self) -> Result<&[[u16; 2]], MsgError> {
+        bounded("ControllerStatus.tree_count", self.tree_count, &self.tree)
+    }
+
+    /// Appends a tree edge; [`MsgError::Full`] when [`MAX_ROBOTS`] are present.
+    pub fn push_edge(&mut self, edge: [u16; 2]) -> Result<(), MsgError> {
+        push_bounded(
+            "ControllerStatus.tree",
+            &mut self.tree_count,
+            &mut self.tree,
+            edge,
+        )
+    }
+
+    /// The decoded outcome, or [`MsgError::UnknownValue`].
+    pub fn outcome(&self) -> Result<StepOutcome, MsgError> {
+        StepOutcome::try_from(self.outcome)
+    }
+
+    /// Sets the outcome.
+    pub fn set_outcome(&mut self, outcome: StepOutcome) {
+        self.outcome = outcome as u32;
+    }
+
+    fn check_counts(&self) -> Result<(), MsgError> {
+        self.outcome()?;
+        self.tree().map(|_| ())
+    }
+}

@@ -199,6 +199,24 @@ impl OnlineGp {
         self.l.as_ref().submatrix(0, 0, q, q)
     }
 
+    /// Appends the valid lower Cholesky factor packed row-major (row i: L[i][0..=i]) to
+    /// `out` after clearing it: the layout of the published model snapshot.
+    pub fn export_packed(&self, out: &mut Vec<f64>) {
+        out.clear();
+        for i in 0..self.len() {
+            for j in 0..=i {
+                out.push(self.l[(i, j)]);
+            }
+        }
+    }
+
+    /// Writes row `i` of L (its first i + 1 entries) into `row`.
+    pub fn cholesky_row(&self, i: usize, row: &mut [f64]) {
+        for (j, r) in row.iter_mut().enumerate().take(i + 1) {
+            *r = self.l[(i, j)];
+        }
+    }
+
     /// Offers one sample (X, y). Non-finite values are rejected.
     pub fn add(&mut self, x: GpInput, y: f64) -> Result<Admission, GpError> {
         if !y.is_finite() || x.iter().any(|v| !v.is_finite()) {

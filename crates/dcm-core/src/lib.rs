@@ -3,8 +3,10 @@
 //! I/O. Equation names in the docs are the paper's LaTeX labels.
 //!
 //! - [`gp`]: the online GP over R^4 with a bounded active set and incremental Cholesky (faer);
+//! - [`gp_view`]: the same posterior evaluated in place on a published, packed snapshot;
 //! - [`link`]: the barrier h_ij of one directed link, for DCM (GP) and MCCST (disc);
 //! - [`data`]: the data rule (R >= psi, label R - eps);
+//! - [`fit`]: hyperparameters by maximum marginal likelihood on survey data;
 //! - [`cbf`]: collision, obstacle and connectivity rows;
 //! - [`graph`]: minimum spanning tree and algebraic connectivity;
 //! - [`qp`]: the per-step QP with clarabel and its recovery mode;
@@ -13,7 +15,9 @@
 
 pub mod cbf;
 pub mod data;
+pub mod fit;
 pub mod gp;
+pub mod gp_view;
 pub mod graph;
 pub mod link;
 pub mod qp;

@@ -8,12 +8,12 @@
 //! `[0; -I2] u_i + s = [alpha; 0; 0]`.
 //!
 //! **Recovery**: when the connectivity rows cannot all hold (an edge already has h < 0 and
-//! the speed bound cannot restore it in one step, or rows conflict), [`solve_relaxed`] adds
-//! one slack t >= 0 to every connectivity row (`a.u + t >= c`) and minimises
-//! `sum ||u_i - u_ref_i||^2 + rho t^2 + rho t`, keeping collision and obstacle rows hard.
-//! The slack measures the worst violation: the team moves to restore the links as fast as
-//! the bound allows instead of freezing (stopping leaves the state, the data and the
-//! infeasible QP unchanged).
+//! the speed bound cannot restore it in one step, or rows conflict), [`solve_relaxed`] gives
+//! every connectivity row k its own slack t_k >= 0 (`a.u + t_k >= c`) and minimises
+//! `sum ||u_i - u_ref_i||^2 + rho sum (t_k^2 + t_k)`, keeping collision and obstacle rows
+//! hard. A link that can still hold keeps t_k = 0; a link that cannot is restored as fast as
+//! the bound allows; the team moves instead of freezing (stopping leaves the state, the data
+//! and the infeasible QP unchanged). The reported slack is max_k t_k.
 
 use crate::Vec2;
 use crate::cbf::{CbfRow, RowKind};
@@ -145,8 +145,14 @@ fn solve_once(
         return (QpOutcome::Solved, 0.0);
     }
     let nu = 2 * n;
-    let nz = nu + usize::from(relaxed);
-    let slack_col = nu;
+    let n_slack = if relaxed {
+        rows.iter()
+            .filter(|r| r.kind == RowKind::Connectivity)
+            .count()
+    } else {
+        0
+    };
+    let nz = nu + n_slack;
 
     // P (upper triangular): 2 on the u diagonal, 2 rho on the slack.
     let mut pi = Vec::with_capacity(nz);
@@ -155,8 +161,8 @@ fn solve_once(
         pi.push(c);
         pv.push(2.0);
     }
-    if relaxed {
-        pi.push(slack_col);
+    for c in nu..nz {
+        pi.push(c);
         pv.push(2.0 * p.slack_penalty);
     }
     let pmat = CscMatrix::new_from_triplets(nz, nz, pi.clone(), pi, pv);
@@ -164,12 +170,11 @@ fn solve_once(
         .iter()
         .flat_map(|r| [-2.0 * r.x, -2.0 * r.y])
         .collect();
-    if relaxed {
-        q.push(p.slack_penalty);
-    }
+    q.resize(nz, p.slack_penalty);
 
     let (mut ai, mut aj, mut av, mut b) = (vec![], vec![], vec![], vec![]);
     let mut m = 0;
+    let mut next_slack = nu;
     for r in rows {
         let mut put = |col: usize, v: f64| {
             if v != 0.0 {
@@ -185,14 +190,15 @@ fn solve_once(
             put(2 * j + 1, -r.a_j.y);
         }
         if relaxed && r.kind == RowKind::Connectivity {
-            put(slack_col, -1.0);
+            put(next_slack, -1.0);
+            next_slack += 1;
         }
         b.push(-r.rhs);
         m += 1;
     }
-    if relaxed {
+    for c in nu..nz {
         ai.push(m);
-        aj.push(slack_col);
+        aj.push(c);
         av.push(-1.0);
         b.push(0.0);
         m += 1;
@@ -237,11 +243,8 @@ fn solve_once(
     for (i, ui) in u.iter_mut().enumerate() {
         *ui = Vec2::new(sol.x[2 * i], sol.x[2 * i + 1]);
     }
-    let t = if relaxed {
-        sol.x[slack_col].max(0.0)
-    } else {
-        0.0
-    };
+    let slacks: &[f64] = &sol.x[nu..nz];
+    let t = slacks.iter().fold(0.0f64, |a, v| a.max(*v));
     // Check every row and the speed bound ourselves; clip tiny speed overshoots.
     for ui in u.iter_mut() {
         let s = ui.norm();
@@ -252,9 +255,11 @@ fn solve_once(
             *ui *= alpha / s;
         }
     }
+    let mut k = 0;
     for r in rows {
         let allow = if relaxed && r.kind == RowKind::Connectivity {
-            t
+            k += 1;
+            slacks[k - 1].max(0.0)
         } else {
             0.0
         };

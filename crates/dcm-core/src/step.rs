@@ -71,6 +71,8 @@ pub struct StepReport {
     pub rows: [usize; 3],
     /// Smallest h over the directed tree links (the model's own view of the margin).
     pub min_tree_h: f64,
+    /// (h_ab, h_ba) of every tree edge, in the order of `tree`.
+    pub tree_h: Vec<(f64, f64)>,
     /// Stage timings.
     pub times: StageTimes,
 }
@@ -212,12 +214,14 @@ impl StepPlanner {
             }
         }
         let mut min_h = f64::INFINITY;
+        report.tree_h.clear();
         for e in &report.tree {
             let k = self.pair_index[e.a * n + e.b];
             let (eab, eba) = (&self.evals[2 * k], &self.evals[2 * k + 1]);
             self.rows.push(connectivity_row(e.a, e.b, eab, p.gamma));
             self.rows.push(connectivity_row(e.b, e.a, eba, p.gamma));
             min_h = min_h.min(eab.h).min(eba.h);
+            report.tree_h.push((eab.h, eba.h));
             counts[2] += 2;
         }
         let (outcome, slack) = solve(u_ref, &self.rows, p.alpha, &p.qp, u);

@@ -68,6 +68,19 @@ enum Cmd {
         #[arg(long, default_value = "results/sweep")]
         out: PathBuf,
     },
+    /// Learns sigma_f, l and the noise variance by maximum marginal likelihood on a random
+    /// subsample of the world's survey data (readings >= psi, labels R - eps).
+    FitKernel {
+        /// Scenario whose eps and psi apply.
+        #[arg(long, default_value = "config/paper-5.toml")]
+        scenario: PathBuf,
+        /// Subsample size.
+        #[arg(long, default_value_t = 1500)]
+        samples: usize,
+        /// Seed of the subsample.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
 }
 
 fn parse_methods(v: &[String]) -> Result<Vec<Method>> {
@@ -89,7 +102,11 @@ fn parse_methods(v: &[String]) -> Result<Vec<Method>> {
     Ok(out)
 }
 
-fn load_scenario(path: &std::path::Path, steps: Option<usize>, truth: &Option<String>) -> Result<Scenario> {
+fn load_scenario(
+    path: &std::path::Path,
+    steps: Option<usize>,
+    truth: &Option<String>,
+) -> Result<Scenario> {
     let mut s = Scenario::load(path)?;
     if let Some(k) = steps {
         s.steps = k;
@@ -127,7 +144,7 @@ fn main() -> Result<()> {
                 let r = run(&env, &s, m)?;
                 let sm = r.summary();
                 println!(
-                    "{:<10} steps={} D_min={:.3} min lambda2 smooth={:.3} nearest={:.3} disconnected steps smooth={} nearest={} first loss={:?} perturbation={:.4} goal dist {:.2}->{:.2} m qp solved/recovered/stopped={:?} gp max={} ({:.1}s)",
+                    "{:<10} steps={} D_min={:.3} min lambda2 smooth={:.3} nearest={:.3} disconnected steps smooth={} nearest={} first loss={:?} perturbation={:.4} false-certified steps={} goal dist {:.2}->{:.2} m qp solved/recovered/stopped={:?} gp max={} ({:.1}s)",
                     m.label(),
                     s.steps,
                     sm.d_min,
@@ -137,6 +154,7 @@ fn main() -> Result<()> {
                     sm.disconnected_steps_nearest,
                     sm.first_loss_smooth,
                     sm.mean_perturbation,
+                    sm.false_certified_steps,
                     sm.goal_dist_start,
                     sm.goal_dist_end,
                     sm.outcomes,
@@ -211,6 +229,46 @@ fn main() -> Result<()> {
             std::fs::write(out.join("trials.csv"), trials_csv)?;
             plot::sweep(&rows, &out.join("sweep.png"))?;
             println!("wrote {}", out.display());
+        }
+        Cmd::FitKernel {
+            scenario,
+            samples,
+            seed,
+        } => {
+            use rand::seq::SliceRandom;
+            let s = Scenario::load(&scenario)?;
+            let mut all: Vec<([f64; 4], f64)> = world
+                .dataset
+                .pairs()
+                .filter(|(_, _, r)| *r >= s.data.psi)
+                .map(|(t, r, v)| ([t.x, t.y, r.x, r.y], v - s.data.eps))
+                .collect();
+            let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
+            all.shuffle(&mut rng);
+            all.truncate(samples);
+            let x: Vec<[f64; 4]> = all.iter().map(|a| a.0).collect();
+            let y: Vec<f64> = all.iter().map(|a| a.1).collect();
+            let scores = dcm_core::fit::grid_search(
+                &x,
+                &y,
+                &[2.0, 3.0, 4.0, 5.0, 6.0],
+                &[0.3, 0.5, 0.7, 1.0, 1.4, 2.0],
+                &[2.0, 4.0, 5.0, 6.0, 7.0, 9.0],
+            );
+            println!(
+                "{} samples (R >= psi = {} dB), best first:",
+                x.len(),
+                s.data.psi
+            );
+            println!("sigma_f  length  noise_var  log_ml");
+            for f in scores.iter().take(8) {
+                println!(
+                    "{:7.1} {:7.2} {:10.1} {:9.1}",
+                    f.sigma_f, f.length, f.noise_var, f.log_ml
+                );
+            }
+            let paper = dcm_core::fit::log_marginal_likelihood(&x, &y, 1.0, 0.5, 1e-2);
+            println!("the paper's (sigma_f 1, l 0.5, noise 1e-2): {paper:.1}");
         }
     }
     Ok(())

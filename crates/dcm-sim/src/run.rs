@@ -86,6 +86,11 @@ pub struct StepRecord {
     pub t_gp: f64,
     /// Mean distance to the task places.
     pub goal_dist: f64,
+    /// Smallest smooth-truth margin R - eps over both directions of the tree edges.
+    pub tree_truth_margin: f64,
+    /// Tree edges the model certified (h >= 0 both ways) whose smooth truth is < eps in a
+    /// direction: the model's overconfidence.
+    pub false_certified: usize,
 }
 
 /// A finished run.
@@ -127,6 +132,8 @@ pub struct Summary {
     pub outcomes: [usize; 3],
     /// Largest GP size.
     pub gp_max: usize,
+    /// Steps with a falsely certified tree edge.
+    pub false_certified_steps: usize,
     /// Median and max step time (s).
     pub step_time_median: f64,
     /// Largest step time (s).
@@ -162,6 +169,9 @@ impl RunResult {
                 _ => s.outcomes[2] += 1,
             }
             s.gp_max = s.gp_max.max(rec.gp_size);
+            if rec.false_certified > 0 {
+                s.false_certified_steps += 1;
+            }
             let t = &rec.report.times;
             times.push(t.links + t.tree + t.qp + rec.t_gp);
         }
@@ -295,6 +305,16 @@ pub fn run(env: &Env, scenario: &Scenario, method: Method) -> anyhow::Result<Run
             .map(|(a, b)| (a - b).norm_squared())
             .sum::<f64>()
             / n as f64;
+        let mut tree_truth_margin = f64::INFINITY;
+        let mut false_certified = 0;
+        for (e, (hab, hba)) in report.tree.iter().zip(&report.tree_h) {
+            let m =
+                (env.smooth.rssi(x[e.a], x[e.b]) - eps).min(env.smooth.rssi(x[e.b], x[e.a]) - eps);
+            tree_truth_margin = tree_truth_margin.min(m);
+            if *hab >= 0.0 && *hba >= 0.0 && m < 0.0 {
+                false_certified += 1;
+            }
+        }
         let goal_dist = x
             .iter()
             .zip(&goals)
@@ -316,6 +336,8 @@ pub fn run(env: &Env, scenario: &Scenario, method: Method) -> anyhow::Result<Run
             report,
             t_gp,
             goal_dist,
+            tree_truth_margin,
+            false_certified,
         });
         // 5. Move.
         for i in 0..n {

@@ -4,6 +4,7 @@
 use crate::Vec2;
 use crate::gp::{Admission, GpError, OnlineGp};
 use crate::link::link_input;
+use crate::prior::PriorMean;
 use serde::Deserialize;
 
 /// Thresholds of the communication model (Sec. III-B).
@@ -14,6 +15,8 @@ pub struct DataRule {
     pub eps: f64,
     /// Admission threshold psi (dB): weaker readings are not learned from.
     pub psi: f64,
+    /// The prior mean the GP learns the residual of (see [`crate::prior`]).
+    pub prior: PriorMean,
 }
 
 impl Default for DataRule {
@@ -21,6 +24,7 @@ impl Default for DataRule {
         Self {
             eps: -25.0,
             psi: -30.0,
+            prior: PriorMean::None,
         }
     }
 }
@@ -69,7 +73,8 @@ impl DataRule {
             counts.below_psi += 1;
             return Ok(());
         }
-        match gp.add(link_input(tx, rx), rssi - self.eps) {
+        let (m, _, _) = self.prior.label_mean(tx, rx, self.eps);
+        match gp.add(link_input(tx, rx), rssi - self.eps - m) {
             Ok(Admission::Merged(_)) => counts.merged += 1,
             Ok(Admission::Appended) => counts.appended += 1,
             Ok(Admission::AppendedWithEviction) => {

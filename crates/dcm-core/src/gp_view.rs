@@ -6,9 +6,9 @@
 //! the packed rows (forward substitution row by row, backward substitution as row axpys), so
 //! every access is contiguous.
 
-use crate::Vec2;
 use crate::gp::{GpInput, Posterior};
-use crate::link::{BarrierForm, LinkEval, LinkModel, LinkQuery, link_input};
+use crate::link::{BarrierForm, LinkEval, LinkModel, LinkQuery, barrier_eval, link_input};
+use crate::prior::PriorMean;
 
 /// A borrowed GP: everything needed to evaluate the posterior.
 #[derive(Debug, Clone, Copy)]
@@ -175,6 +175,8 @@ impl<'a> PackedGp<'a> {
 pub struct PackedGpLinkModel {
     /// How h is formed.
     pub form: BarrierForm,
+    /// Prior mean of the label and eps (see [`crate::prior`]).
+    pub prior: (PriorMean, f64),
     inputs: Vec<GpInput>,
     post: Vec<Posterior>,
     scratch: Vec<f64>,
@@ -187,11 +189,19 @@ impl PackedGpLinkModel {
         let chunk = chunk.max(1);
         Self {
             form,
+            prior: (PriorMean::None, 0.0),
             inputs: Vec::with_capacity(chunk),
             post: vec![Posterior::default(); chunk],
             scratch: vec![0.0; max_points * chunk],
             chunk,
         }
+    }
+
+    /// Uses a prior mean (with the eps it is relative to); it must be the one the ingest
+    /// process subtracted from the labels.
+    pub fn with_prior(mut self, prior: PriorMean, eps: f64) -> Self {
+        self.prior = (prior, eps);
+        self
     }
 
     /// A [`LinkModel`] for one step over `gp`.
@@ -215,13 +225,8 @@ impl LinkModel for BoundPackedModel<'_, '_> {
             m.inputs.extend(qc.iter().map(|q| link_input(q.tx, q.rx)));
             let post = &mut m.post[..qc.len()];
             self.gp.posterior_batch(&m.inputs, &mut m.scratch, post);
-            for (o, p) in oc.iter_mut().zip(post.iter()) {
-                let (h, g) = m.form.apply(p);
-                *o = LinkEval {
-                    h,
-                    grad_tx: Vec2::new(g[0], g[1]),
-                    grad_rx: Vec2::new(g[2], g[3]),
-                };
+            for ((o, p), q) in oc.iter_mut().zip(post.iter()).zip(qc) {
+                *o = barrier_eval(&m.form, &m.prior, q, p);
             }
         }
     }

@@ -5,6 +5,7 @@
 //! - [`gp`]: the online GP over R^4 with a bounded active set and incremental Cholesky (faer);
 //! - [`gp_view`]: the same posterior evaluated in place on a published, packed snapshot;
 //! - [`link`]: the barrier h_ij of one directed link, for DCM (GP) and MCCST (disc);
+//! - [`prior`]: the GP's prior mean (zero as in the paper, or a fitted path-loss law);
 //! - [`data`]: the data rule (R >= psi, label R - eps);
 //! - [`fit`]: hyperparameters by maximum marginal likelihood on survey data;
 //! - [`cbf`]: collision, obstacle and connectivity rows;
@@ -20,6 +21,7 @@ pub mod gp;
 pub mod gp_view;
 pub mod graph;
 pub mod link;
+pub mod prior;
 pub mod qp;
 pub mod step;
 pub mod unicycle;

@@ -4,6 +4,7 @@
 
 use crate::Vec2;
 use crate::gp::{GpInput, OnlineGp, Posterior};
+use crate::prior::PriorMean;
 use serde::Deserialize;
 
 /// h of one directed link and its gradient split into the transmitter's and the receiver's
@@ -89,6 +90,8 @@ pub struct GpLinkModel {
     pub gp: OnlineGp,
     /// How h is formed from the posterior.
     pub form: BarrierForm,
+    /// Prior mean of the label (added to the GP's residual mean) and eps.
+    pub prior: (PriorMean, f64),
     inputs: Vec<GpInput>,
     post: Vec<Posterior>,
 }
@@ -99,9 +102,32 @@ impl GpLinkModel {
         Self {
             gp,
             form,
+            prior: (PriorMean::None, 0.0),
             inputs: Vec::with_capacity(max_queries),
             post: vec![Posterior::default(); max_queries],
         }
+    }
+
+    /// Uses a prior mean (with the eps it is relative to).
+    pub fn with_prior(mut self, prior: PriorMean, eps: f64) -> Self {
+        self.prior = (prior, eps);
+        self
+    }
+}
+
+/// h and its gradients from a residual posterior and the prior mean of the link.
+pub fn barrier_eval(
+    form: &BarrierForm,
+    prior: &(PriorMean, f64),
+    q: &LinkQuery,
+    p: &Posterior,
+) -> LinkEval {
+    let (h, g) = form.apply(p);
+    let (m, gt, gr) = prior.0.label_mean(q.tx, q.rx, prior.1);
+    LinkEval {
+        h: h + m,
+        grad_tx: Vec2::new(g[0], g[1]) + gt,
+        grad_rx: Vec2::new(g[2], g[3]) + gr,
     }
 }
 
@@ -119,13 +145,8 @@ impl LinkModel for GpLinkModel {
                 .extend(qc.iter().map(|q| link_input(q.tx, q.rx)));
             let post = &mut self.post[..qc.len()];
             self.gp.posterior_batch(&self.inputs, post);
-            for (o, p) in oc.iter_mut().zip(post.iter()) {
-                let (h, g) = self.form.apply(p);
-                *o = LinkEval {
-                    h,
-                    grad_tx: Vec2::new(g[0], g[1]),
-                    grad_rx: Vec2::new(g[2], g[3]),
-                };
+            for ((o, p), q) in oc.iter_mut().zip(post.iter()).zip(qc) {
+                *o = barrier_eval(&self.form, &self.prior, q, p);
             }
         }
     }

@@ -89,6 +89,7 @@ fn parse_methods(v: &[String]) -> Result<Vec<Method>> {
         match m.as_str() {
             "all" => out.extend([Method::Dcm, Method::Mccst(0.7), Method::Mccst(1.2)]),
             "dcm" => out.push(Method::Dcm),
+            "oracle" => out.push(Method::Oracle),
             s if s.starts_with("mccst-") => {
                 let r: f64 = s["mccst-".len()..]
                     .parse()
@@ -173,6 +174,7 @@ fn main() -> Result<()> {
                         &env,
                         &r,
                         s.barrier,
+                        s.data.prior,
                         s.data.eps,
                         0,
                         &out.join("prediction-dcm.png"),
@@ -237,11 +239,20 @@ fn main() -> Result<()> {
         } => {
             use rand::seq::SliceRandom;
             let s = Scenario::load(&scenario)?;
+            let prior = dcm_core::prior::fit_path_loss(
+                world.dataset.pairs().map(|(t, r, v)| ((t - r).norm(), v)),
+                0.1,
+            )
+            .context("path-loss fit failed")?;
+            println!("path-loss prior fitted on all {} samples: {prior:?}", world.dataset.sample_count());
             let mut all: Vec<([f64; 4], f64)> = world
                 .dataset
                 .pairs()
                 .filter(|(_, _, r)| *r >= s.data.psi)
-                .map(|(t, r, v)| ([t.x, t.y, r.x, r.y], v - s.data.eps))
+                .map(|(t, r, v)| {
+                    let (m, _, _) = prior.label_mean(t, r, s.data.eps);
+                    ([t.x, t.y, r.x, r.y], v - s.data.eps - m)
+                })
                 .collect();
             let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
             all.shuffle(&mut rng);

@@ -23,6 +23,9 @@ pub enum Method {
     Dcm,
     /// MCCST with range R_c (m).
     Mccst(f64),
+    /// Diagnostic upper bound, not a deployable method: the barrier is the smooth truth
+    /// itself, h = R(x_i -> x_j) - eps - 0.5 dB, with central-difference gradients.
+    Oracle,
 }
 
 impl Method {
@@ -31,6 +34,7 @@ impl Method {
         match self {
             Method::Dcm => "dcm".into(),
             Method::Mccst(r) => format!("mccst-{r}"),
+            Method::Oracle => "oracle".into(),
         }
     }
 
@@ -134,6 +138,10 @@ pub struct Summary {
     pub gp_max: usize,
     /// Steps with a falsely certified tree edge.
     pub false_certified_steps: usize,
+    /// Disconnected steps (smooth) while every tree link was certified (h >= 0).
+    pub lost_while_certified: usize,
+    /// Steps whose tree had an uncertified link (h < 0).
+    pub uncertified_steps: usize,
     /// Median and max step time (s).
     pub step_time_median: f64,
     /// Largest step time (s).
@@ -172,6 +180,13 @@ impl RunResult {
             if rec.false_certified > 0 {
                 s.false_certified_steps += 1;
             }
+            let certified = rec.report.min_tree_h >= 0.0;
+            if !certified {
+                s.uncertified_steps += 1;
+            }
+            if certified && rec.lambda2_smooth <= 0.0 {
+                s.lost_while_certified += 1;
+            }
             let t = &rec.report.times;
             times.push(t.links + t.tree + t.qp + rec.t_gp);
         }
@@ -200,13 +215,18 @@ pub fn run(env: &Env, scenario: &Scenario, method: Method) -> anyhow::Result<Run
             OnlineGp::new(scenario.gp, max_q.max(1))?,
             scenario.barrier,
             max_q.max(1),
-        )),
-        Method::Mccst(_) => None,
+        )
+        .with_prior(scenario.data.prior, scenario.data.eps)),
+        Method::Mccst(_) | Method::Oracle => None,
+    };
+    let mut oracle = OracleLinkModel {
+        truth: &env.smooth,
+        eps,
     };
     let mut disc = DiscLinkModel {
         range: match method {
             Method::Mccst(r) => r,
-            Method::Dcm => 0.0,
+            Method::Dcm | Method::Oracle => 0.0,
         },
     };
     let mut rng = ChaCha8Rng::seed_from_u64(scenario.seed);
@@ -259,18 +279,26 @@ pub fn run(env: &Env, scenario: &Scenario, method: Method) -> anyhow::Result<Run
             for j in 0..n {
                 cand[i * n + j] = i != j
                     && match method {
-                        Method::Dcm => readings[i * n + j] >= eps && readings[j * n + i] >= eps,
+                        Method::Dcm | Method::Oracle => {
+                            readings[i * n + j] >= eps && readings[j * n + i] >= eps
+                        }
                         Method::Mccst(r) => (x[i] - x[j]).norm() <= r + scenario.mccst.tolerance,
                     };
             }
         }
         // 3. Task controls and the step.
+        let warming_up = (step as f64) * scenario.dt < scenario.task.warmup_s;
         for i in 0..n {
-            u_ref[i] = goal_seeking(x[i], goals[i], scenario.task.gain, c.alpha);
+            u_ref[i] = if warming_up {
+                Vec2::zeros()
+            } else {
+                goal_seeking(x[i], goals[i], scenario.task.gain, c.alpha)
+            };
         }
-        let model: &mut dyn LinkModel = match gp_model.as_mut() {
-            Some(m) => m,
-            None => &mut disc,
+        let model: &mut dyn LinkModel = match (gp_model.as_mut(), method) {
+            (Some(m), _) => m,
+            (None, Method::Oracle) => &mut oracle,
+            (None, _) => &mut disc,
         };
         let mut report = StepReport::default();
         planner.step(
@@ -375,5 +403,35 @@ pub fn truth_of<'a>(env: &'a Env, s: &Scenario) -> &'a dyn RssiField {
     match s.truth {
         dcm_world::TruthKind::Smooth => &env.smooth,
         dcm_world::TruthKind::Nearest => &env.nearest,
+    }
+}
+
+/// The oracle's margin (dB): a discrete-time step over the truth's raster kinks can overshoot
+/// an exact h = 0 boundary by a few tenths of a dB.
+const ORACLE_MARGIN: f64 = 0.5;
+
+/// The diagnostic oracle of [`Method::Oracle`].
+struct OracleLinkModel<'a> {
+    truth: &'a SmoothTruth,
+    eps: f64,
+}
+
+impl LinkModel for OracleLinkModel<'_> {
+    fn eval(&mut self, queries: &[dcm_core::link::LinkQuery], out: &mut [dcm_core::link::LinkEval]) {
+        let d = 1e-3;
+        for (q, o) in queries.iter().zip(out.iter_mut()) {
+            let f = |tx: Vec2, rx: Vec2| self.truth.rssi(tx, rx) - self.eps;
+            let ex = Vec2::new(d, 0.0);
+            let ey = Vec2::new(0.0, d);
+            o.h = f(q.tx, q.rx) - ORACLE_MARGIN;
+            o.grad_tx = Vec2::new(
+                (f(q.tx + ex, q.rx) - f(q.tx - ex, q.rx)) / (2.0 * d),
+                (f(q.tx + ey, q.rx) - f(q.tx - ey, q.rx)) / (2.0 * d),
+            );
+            o.grad_rx = Vec2::new(
+                (f(q.tx, q.rx + ex) - f(q.tx, q.rx - ex)) / (2.0 * d),
+                (f(q.tx, q.rx + ey) - f(q.tx, q.rx - ey)) / (2.0 * d),
+            );
+        }
     }
 }

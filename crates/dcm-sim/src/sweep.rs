@@ -165,9 +165,12 @@ pub fn sweep(
                                 let done = res.len();
                                 let el = start.elapsed().as_secs_f64();
                                 eprintln!(
-                                    "[{done:>3}/{total}] n={n:<2} trial={t} {:<10} min lambda2={:.3} D_min={:.3} pert={:.4}  ({:.0}s elapsed, ~{:.0}s left)",
+                                    "[{done:>3}/{total}] n={n:<2} trial={t} {:<10} min lambda2={:.3} lost={} (certified {}) uncertified={} D_min={:.3} pert={:.4}  ({:.0}s elapsed, ~{:.0}s left)",
                                     m.label(),
                                     summary.min_lambda2_smooth,
+                                    summary.disconnected_steps_smooth,
+                                    summary.lost_while_certified,
+                                    summary.uncertified_steps,
                                     summary.d_min,
                                     summary.mean_perturbation,
                                     el,

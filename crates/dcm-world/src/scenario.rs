@@ -61,11 +61,17 @@ pub struct RobotSpec {
 pub struct TaskParams {
     /// Gain k of u_ref = k (goal - x), saturated at alpha.
     pub gain: f64,
+    /// The robots hold still (u_ref = 0) for this long at the start while they measure, so
+    /// the model can certify the starting links before anyone moves (s).
+    pub warmup_s: f64,
 }
 
 impl Default for TaskParams {
     fn default() -> Self {
-        Self { gain: 1.0 }
+        Self {
+            gain: 1.0,
+            warmup_s: 0.0,
+        }
     }
 }
 

@@ -244,7 +244,10 @@ fn main() -> Result<()> {
                 0.1,
             )
             .context("path-loss fit failed")?;
-            println!("path-loss prior fitted on all {} samples: {prior:?}", world.dataset.sample_count());
+            println!(
+                "path-loss prior fitted on all {} samples: {prior:?}",
+                world.dataset.sample_count()
+            );
             let mut all: Vec<([f64; 4], f64)> = world
                 .dataset
                 .pairs()

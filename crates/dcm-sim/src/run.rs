@@ -209,14 +209,20 @@ pub fn run(env: &Env, scenario: &Scenario, method: Method) -> anyhow::Result<Run
     let obstacles = env.map.obstacle_spheres(scenario.obstacles.spacing);
     let mut ctrl = c;
     ctrl.r_obs = scenario.obstacle_radius();
+    // Offline runs are lockstep: a wall-clock limit would make results depend on the
+    // machine's load. The iteration limit still applies; the daemon uses the configured
+    // time limit.
+    ctrl.qp.time_limit = ctrl.qp.time_limit.max(1.0);
     let max_q = n * (n - 1);
     let mut gp_model = match method {
-        Method::Dcm => Some(GpLinkModel::new(
-            OnlineGp::new(scenario.gp, max_q.max(1))?,
-            scenario.barrier,
-            max_q.max(1),
-        )
-        .with_prior(scenario.data.prior, scenario.data.eps)),
+        Method::Dcm => Some(
+            GpLinkModel::new(
+                OnlineGp::new(scenario.gp, max_q.max(1))?,
+                scenario.barrier,
+                max_q.max(1),
+            )
+            .with_prior(scenario.data.prior, scenario.data.eps),
+        ),
         Method::Mccst(_) | Method::Oracle => None,
     };
     let mut oracle = OracleLinkModel {
@@ -417,7 +423,11 @@ struct OracleLinkModel<'a> {
 }
 
 impl LinkModel for OracleLinkModel<'_> {
-    fn eval(&mut self, queries: &[dcm_core::link::LinkQuery], out: &mut [dcm_core::link::LinkEval]) {
+    fn eval(
+        &mut self,
+        queries: &[dcm_core::link::LinkQuery],
+        out: &mut [dcm_core::link::LinkEval],
+    ) {
         let d = 1e-3;
         for (q, o) in queries.iter().zip(out.iter_mut()) {
             let f = |tx: Vec2, rx: Vec2| self.truth.rssi(tx, rx) - self.eps;

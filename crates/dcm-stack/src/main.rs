@@ -1,0 +1,224 @@
+//! `dcm-stack run`: the README's main command. Starts `dcm-ingest`, `dcm-controller`,
+//! `dcm-bridge` and `dcm-fleet` as separate processes (binaries next to this one), runs the
+//! site's scenario on the simulated fleet over the real dataset, prints progress once a second,
+//! and at the end (or on Ctrl-C) stops everything with SIGTERM in a safe order (controller
+//! first, so the bridge stops the robots; then bridge, ingest, fleet), then writes
+//! `summary.md`, the fleet's ground-truth `truth.csv` and plots into the output folder.
+
+mod report;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use dcm_config::Site;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+#[derive(Parser)]
+#[command(name = "dcm-stack", about = "Run the whole dcm stack on the simulated fleet")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Start the four processes, run, stop, report.
+    Run {
+        /// Site file.
+        #[arg(long, default_value = "config/site.toml")]
+        site: PathBuf,
+        /// Run time (s); 0 runs until Ctrl-C.
+        #[arg(long, default_value_t = 40.0)]
+        duration_s: f64,
+        /// Output folder.
+        #[arg(long, default_value = "results/stack")]
+        out: PathBuf,
+        /// Keep ingest's learned samples from earlier runs (default: start from no data).
+        #[arg(long)]
+        keep_state: bool,
+        /// Simulated packet loss probability (each direction).
+        #[arg(long, default_value_t = 0.0)]
+        loss: f64,
+        /// Simulated one-way delay (ms).
+        #[arg(long, default_value_t = 0)]
+        delay_ms: u64,
+    },
+}
+
+struct Proc {
+    name: &'static str,
+    child: Child,
+}
+
+fn bin_dir() -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating dcm-stack")?;
+    Ok(exe.parent().map(Path::to_path_buf).unwrap_or_default())
+}
+
+/// The daemons this launcher starts.
+const PROCESSES: [&str; 4] = ["dcm-ingest", "dcm-controller", "dcm-bridge", "dcm-fleet"];
+
+/// Builds the four binaries with the profile this launcher was built with (a no-op when they
+/// are up to date), so `cargo run -p dcm-stack -- run` is the only command a user needs.
+fn build_siblings() -> Result<()> {
+    let dir = bin_dir()?;
+    let release = dir.file_name().is_some_and(|n| n == "release");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let mut cmd = Command::new(cargo);
+    cmd.arg("build");
+    if release {
+        cmd.arg("--release");
+    }
+    for p in PROCESSES {
+        cmd.args(["-p", p]);
+    }
+    let st = cmd.status().context("running cargo build for the daemons")?;
+    if !st.success() {
+        bail!("building the daemons failed ({st})");
+    }
+    Ok(())
+}
+
+fn spawn(name: &'static str, args: &[String], logs: &Path) -> Result<Proc> {
+    let path = bin_dir()?.join(name);
+    if !path.exists() {
+        bail!(
+            "{} not found next to dcm-stack; build the workspace first (`cargo build --release --workspace`)",
+            path.display()
+        );
+    }
+    let log = std::fs::File::create(logs.join(format!("{name}.log")))?;
+    let child = Command::new(&path)
+        .args(args)
+        .stdout(Stdio::from(log.try_clone()?))
+        .stderr(Stdio::from(log))
+        .spawn()
+        .with_context(|| format!("starting {}", path.display()))?;
+    Ok(Proc { name, child })
+}
+
+fn terminate(p: &mut Proc, timeout: Duration) -> Result<i32> {
+    let pid = p.child.id() as libc::pid_t;
+    // SAFETY: kill(2) on a child we own; no memory is touched.
+    unsafe {
+        libc::kill(pid, libc::SIGTERM);
+    }
+    let t0 = Instant::now();
+    loop {
+        if let Some(st) = p.child.try_wait()? {
+            return Ok(st.code().unwrap_or(-1));
+        }
+        if t0.elapsed() > timeout {
+            let _ = p.child.kill();
+            let _ = p.child.wait();
+            bail!("{} did not exit within {:?} of SIGTERM; killed", p.name, timeout);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn main() -> Result<()> {
+    let Cli {
+        cmd: Cmd::Run { site, duration_s, out, keep_state, loss, delay_ms },
+    } = Cli::parse();
+    let s = Site::load(&site).with_context(|| format!("site {}", site.display()))?;
+    if PROCESSES.iter().any(|p| bin_dir().map(|d| !d.join(p).exists()).unwrap_or(true))
+        || std::env::var_os("CARGO").is_some()
+    {
+        build_siblings()?;
+    }
+    let site_abs = std::fs::canonicalize(&site)?;
+    std::fs::create_dir_all(&out)?;
+    let logs = out.join("logs");
+    std::fs::create_dir_all(&logs)?;
+    let fleet_dir = out.join("fleet");
+    if !keep_state && s.config.state_dir.exists() {
+        std::fs::remove_dir_all(&s.config.state_dir)
+            .with_context(|| format!("clearing {}", s.config.state_dir.display()))?;
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))?;
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop))?;
+
+    let site_arg = vec!["--site".to_string(), site_abs.display().to_string()];
+    let first = s.config.robots.first().context("no robots")?;
+    let mut fleet_args = vec![
+        "--base".into(),
+        s.config.bridge.listen.to_string(),
+        "--scenario".into(),
+        s.config.scenario.display().to_string(),
+        "--world".into(),
+        s.config.world.display().to_string(),
+        "--bind-ip".into(),
+        first.addr.ip().to_string(),
+        "--base-port".into(),
+        first.addr.port().to_string(),
+        "--record".into(),
+        fleet_dir.display().to_string(),
+        "--timeout-ms".into(),
+        "250".into(),
+    ];
+    if loss > 0.0 {
+        fleet_args.extend(["--loss".into(), loss.to_string()]);
+    }
+    if delay_ms > 0 {
+        fleet_args.extend(["--delay-ms".into(), delay_ms.to_string()]);
+    }
+    println!("dcm-stack: site {} ({} robots), output {}", s.config.name, s.config.robots.len(), out.display());
+    let mut procs = vec![
+        spawn("dcm-ingest", &site_arg, &logs)?,
+        spawn("dcm-controller", &site_arg, &logs)?,
+        spawn("dcm-bridge", &site_arg, &logs)?,
+        spawn("dcm-fleet", &fleet_args, &logs)?,
+    ];
+    let goals = s.scenario.goals();
+    let t0 = Instant::now();
+    let mut failed = None;
+    while !stop.load(Ordering::Relaxed) && (duration_s <= 0.0 || t0.elapsed().as_secs_f64() < duration_s) {
+        std::thread::sleep(Duration::from_secs(1));
+        for p in procs.iter_mut() {
+            if let Ok(Some(st)) = p.child.try_wait() {
+                failed = Some(format!("{} exited early with {st}; see {}/{}.log", p.name, logs.display(), p.name));
+            }
+        }
+        if failed.is_some() {
+            break;
+        }
+        if let Some(line) = report::progress_line(&fleet_dir.join("truth.csv"), &goals) {
+            println!("[{:5.1}s] {line}", t0.elapsed().as_secs_f64());
+        }
+    }
+    // Safe order: the controller first (the bridge then stops every robot), then the bridge
+    // (it sends Stop to every robot on SIGTERM), ingest, and the fleet last.
+    let mut codes = vec![];
+    for name in ["dcm-controller", "dcm-bridge", "dcm-ingest", "dcm-fleet"] {
+        if let Some(p) = procs.iter_mut().find(|p| p.name == name) {
+            if name == "dcm-bridge" {
+                std::thread::sleep(Duration::from_millis(400));
+            }
+            match terminate(p, Duration::from_secs(10)) {
+                Ok(c) => codes.push((name, c)),
+                Err(e) => {
+                    codes.push((name, -1));
+                    eprintln!("{e:#}");
+                }
+            }
+        }
+    }
+    for (n, c) in &codes {
+        println!("{n} exited with {c}");
+    }
+    let summary = report::write(&fleet_dir.join("truth.csv"), &s, &out)?;
+    println!("{summary}");
+    println!("wrote {}", out.display());
+    if let Some(f) = failed {
+        bail!(f);
+    }
+    if codes.iter().any(|(_, c)| *c != 0) {
+        bail!("a process did not exit cleanly");
+    }
+    Ok(())
+}

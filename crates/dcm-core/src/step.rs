@@ -31,6 +31,13 @@ pub struct ControlParams {
     pub r_obs: f64,
     /// QP solver settings.
     pub qp: QpParams,
+    /// Closing distance of the geometric fallback (m; 0 disables it): a tree link that the
+    /// model does not certify (h < 0 in a direction) also gets the disc row
+    /// d/dt (r^2 - ||x_i - x_j||^2) + gamma (r^2 - ||x_i - x_j||^2) >= 0, so the pair closes
+    /// in to r while the model cannot vouch for it. Received signal grows as robots close in
+    /// on average everywhere in the survey, while the GP's gradient in a sparsely measured
+    /// region can be weak or point the wrong way.
+    pub fallback_range: f64,
 }
 
 impl Default for ControlParams {
@@ -41,6 +48,7 @@ impl Default for ControlParams {
             r_s: 0.28,
             r_obs: 0.28,
             qp: QpParams::default(),
+            fallback_range: 0.4,
         }
     }
 }
@@ -223,6 +231,19 @@ impl StepPlanner {
             min_h = min_h.min(eab.h).min(eba.h);
             report.tree_h.push((eab.h, eba.h));
             counts[2] += 2;
+            if p.fallback_range > 0.0 && (eab.h < 0.0 || eba.h < 0.0) {
+                let d = x[e.a] - x[e.b];
+                let hd = p.fallback_range * p.fallback_range - d.norm_squared();
+                if hd < 0.0 {
+                    let disc = LinkEval {
+                        h: hd,
+                        grad_tx: -2.0 * d,
+                        grad_rx: 2.0 * d,
+                    };
+                    self.rows.push(connectivity_row(e.a, e.b, &disc, p.gamma));
+                    counts[2] += 1;
+                }
+            }
         }
         let (outcome, slack) = solve(u_ref, &self.rows, p.alpha, &p.qp, u);
         let t3 = Instant::now();

@@ -1,0 +1,118 @@
+//! Filling the outgoing messages in place (into the loaned shared memory) from a
+//! [`TickOutput`].
+
+use dcm_msgs::{CommandMode, ControllerStatus, MsgError, StepOutcome, WheelCommands};
+
+use crate::tick::{TickCounters, TickOutput};
+
+/// Writes the commands of `out` (mode, validity, one entry per robot).
+pub fn fill_commands(
+    m: &mut WheelCommands,
+    out: &TickOutput,
+    valid_for_ms: u32,
+) -> Result<(), MsgError> {
+    m.clear();
+    m.set_mode(out.mode);
+    m.valid_for_ms = valid_for_ms;
+    for c in &out.commands {
+        m.push(*c)?;
+    }
+    Ok(())
+}
+
+/// Writes a stop of every robot `ids` with `mode` (used at shutdown).
+pub fn fill_stop(
+    m: &mut WheelCommands,
+    ids: &[u16],
+    mode: CommandMode,
+    valid_for_ms: u32,
+) -> Result<(), MsgError> {
+    m.clear();
+    m.set_mode(mode);
+    m.valid_for_ms = valid_for_ms;
+    for &id in ids {
+        m.push(crate::tick::stop_command(id))?;
+    }
+    Ok(())
+}
+
+/// Writes the controller status.
+pub fn fill_status(
+    m: &mut ControllerStatus,
+    counters: &TickCounters,
+    out: &TickOutput,
+    outcome: StepOutcome,
+) -> Result<(), MsgError> {
+    m.tick = counters.ticks;
+    m.deadline_misses = counters.deadline_misses;
+    m.qp_failures = counters.qp_failures;
+    m.recoveries = counters.recoveries;
+    m.model_seq = out.model_seq;
+    m.model_age_ms = out.model_age_ms;
+    m.tree_count = 0;
+    for e in &out.tree {
+        m.push_edge(*e)?;
+    }
+    m.last_step_us = out.work_us;
+    m.set_outcome(outcome);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dcm_msgs::{Message, command_flags};
+    use std::mem::MaybeUninit;
+
+    #[test]
+    fn messages_carry_the_output() {
+        let mut out = TickOutput::new(&[0, 1, 2]);
+        out.mode = CommandMode::Normal;
+        out.commands[1].left = 12;
+        out.commands[1].flags = 0;
+        out.tree.push([0, 1]);
+        out.tree.push([1, 2]);
+        out.model_seq = 7;
+        out.model_age_ms = 40;
+        out.work_us = 1234;
+
+        let mut slot = MaybeUninit::<WheelCommands>::uninit();
+        let m = WheelCommands::init_in_place(&mut slot);
+        fill_commands(m, &out, 250).unwrap();
+        assert_eq!(m.validate(), Ok(()));
+        assert_eq!(m.mode(), Ok(CommandMode::Normal));
+        assert_eq!(m.valid_for_ms, 250);
+        let cmds = m.as_slice().unwrap();
+        assert_eq!(cmds.len(), 3);
+        assert_eq!((cmds[1].id, cmds[1].left, cmds[1].flags), (1, 12, 0));
+        assert_eq!(cmds[2].flags, command_flags::STOP);
+
+        fill_stop(m, &[0, 1, 2], CommandMode::ShutdownStop, 250).unwrap();
+        assert_eq!(m.mode(), Ok(CommandMode::ShutdownStop));
+        assert!(
+            m.as_slice()
+                .unwrap()
+                .iter()
+                .all(|c| c.left == 0 && c.right == 0 && c.flags == command_flags::STOP)
+        );
+
+        let counters = TickCounters {
+            ticks: 9,
+            deadline_misses: 1,
+            qp_failures: 2,
+            recoveries: 3,
+            ..TickCounters::default()
+        };
+        let mut slot = MaybeUninit::<ControllerStatus>::uninit();
+        let s = ControllerStatus::init_in_place(&mut slot);
+        fill_status(s, &counters, &out, StepOutcome::Recovered).unwrap();
+        assert_eq!(s.validate(), Ok(()));
+        assert_eq!(
+            (s.tick, s.deadline_misses, s.qp_failures, s.recoveries),
+            (9, 1, 2, 3)
+        );
+        assert_eq!((s.model_seq, s.model_age_ms, s.last_step_us), (7, 40, 1234));
+        assert_eq!(s.tree().unwrap(), &[[0, 1], [1, 2]]);
+        assert_eq!(s.outcome(), Ok(StepOutcome::Recovered));
+    }
+}

@@ -1,0 +1,502 @@
+//! The tick core against an independent computation: the same step done directly with
+//! dcm-core's `StepPlanner` over the *online* GP (`GpLinkModel`, not the packed snapshot view
+//! the controller evaluates), control points and wheel commands computed by hand.
+
+mod common;
+
+use std::time::Instant;
+
+use common::*;
+use dcm_controller::model::{ModelSlot, Offer};
+use dcm_controller::readings::ReadingTable;
+use dcm_controller::states::StateFault;
+use dcm_controller::tasks::{Goals, TaskReject};
+use dcm_controller::{Method, StopReason, Tick, TickInput, TickOutput};
+use dcm_core::Vec2;
+use dcm_core::link::{DiscLinkModel, GpLinkModel, LinkModel};
+use dcm_core::prior::PriorMean;
+use dcm_core::qp::QpOutcome;
+use dcm_core::step::{StepPlanner, StepReport, goal_seeking};
+use dcm_core::unicycle::{DriveParams, wheel_command};
+use dcm_msgs::{
+    CommandMode, Header, MAX_GP_POINTS, ModelSnapshot, RobotState, StepOutcome, TaskPlaces,
+    command_flags,
+};
+
+const NOW: u64 = 50_000_000_000;
+
+/// The oracle: one `StepPlanner` step per call, with its own planner state.
+struct Oracle {
+    planner: StepPlanner,
+    report: StepReport,
+    u: Vec<Vec2>,
+}
+
+impl Oracle {
+    fn new() -> Self {
+        Self {
+            planner: StepPlanner::new(3),
+            report: StepReport::default(),
+            u: vec![Vec2::zeros(); 3],
+        }
+    }
+
+    /// Control points by hand: axle + d (cos th, sin th).
+    fn points(states: &[RobotState]) -> (Vec<Vec2>, Vec<f64>) {
+        let d = DriveParams::default().projection;
+        let mut x = vec![Vec2::zeros(); 3];
+        let mut th = vec![0.0; 3];
+        for r in states {
+            let i = usize::from(r.id);
+            x[i] = Vec2::new(r.x + d * r.theta.cos(), r.y + d * r.theta.sin());
+            th[i] = r.theta;
+        }
+        (x, th)
+    }
+
+    fn step(
+        &mut self,
+        model: &mut dyn LinkModel,
+        states: &[RobotState],
+        goals: &[Vec2],
+        measured: &[bool],
+        method: Method,
+    ) -> Vec<(i16, i16)> {
+        let s = setup(method);
+        let (x, th) = Self::points(states);
+        let u_ref: Vec<Vec2> = (0..3)
+            .map(|i| goal_seeking(x[i], goals[i], s.gain, s.control.alpha))
+            .collect();
+        self.planner.step(
+            model,
+            &x,
+            &u_ref,
+            measured,
+            &s.obstacles,
+            &s.control,
+            &mut self.u,
+            &mut self.report,
+        );
+        assert!(
+            self.report.outcome.is_some_and(QpOutcome::is_usable),
+            "{:?} tree_h {:?} rows {:?}",
+            self.report.outcome,
+            self.report.tree_h,
+            self.report.rows
+        );
+        (0..3)
+            .map(|i| {
+                let c = wheel_command(self.u[i], th[i], &DriveParams::default());
+                (c.left, c.right)
+            })
+            .collect()
+    }
+}
+
+fn assert_commands_match(out: &TickOutput, oracle: &[(i16, i16)]) {
+    assert_eq!(out.mode, CommandMode::Normal, "{:?}", out.stop);
+    for (c, (l, r)) in out.commands.iter().zip(oracle) {
+        // The packed view and the online GP agree to ~1e-12; allow one unit of rounding.
+        assert!(
+            (i32::from(c.left) - i32::from(*l)).abs() <= 1
+                && (i32::from(c.right) - i32::from(*r)).abs() <= 1,
+            "robot {}: tick ({}, {}) oracle ({l}, {r})",
+            c.id,
+            c.left,
+            c.right
+        );
+    }
+}
+
+fn table() -> ReadingTable {
+    let mut t = ReadingTable::new(&[0, 1, 2]);
+    t.ingest(&readings(NOW - 1_000_000), NOW, 100_000_000);
+    t
+}
+
+#[test]
+fn dcm_commands_equal_the_planner_on_the_online_gp() {
+    let s = setup(Method::Dcm);
+    let mut gp = trained_gp();
+    let snap = snapshot_of(&mut gp, 1, NOW - 30_000_000);
+    let mut slot = ModelSlot::<Box<ModelSnapshot>>::new(EPS, MAX_GP_POINTS);
+    assert_eq!(
+        slot.offer(snap),
+        Offer::Accepted {
+            seq: 1,
+            q: gp.len()
+        }
+    );
+    let readings = table();
+    let states = states(NOW - 10_000_000);
+    let mut tick = Tick::new(&s);
+    let mut out = TickOutput::new(&s.ids);
+    let mut oracle = Oracle::new();
+    let mut online = GpLinkModel::new(gp.clone(), FORM, 6).with_prior(PriorMean::None, EPS);
+    // Several ticks: the planners' tree hysteresis must evolve identically.
+    for k in 0..4u64 {
+        let now = NOW + k * 50_000_000;
+        let input = TickInput {
+            now_ns: now,
+            started: Instant::now(),
+            states: Some(&states),
+            model: slot.view(),
+            readings: &readings,
+            goals: &s.goals,
+        };
+        tick.run(&input, &mut out);
+        assert_eq!(tick.measured(), measured_by_hand().as_slice());
+        let want = oracle.step(
+            &mut online,
+            &states,
+            &s.goals,
+            &measured_by_hand(),
+            Method::Dcm,
+        );
+        assert_commands_match(&out, &want);
+        assert_eq!(out.qp, oracle.report.outcome);
+        let tree: Vec<[u16; 2]> = oracle
+            .report
+            .tree
+            .iter()
+            .map(|e| [e.a as u16, e.b as u16])
+            .collect();
+        assert_eq!(out.tree, tree);
+        for (a, b) in out.u.iter().zip(&oracle.u) {
+            assert!((a - b).norm() < 1e-6, "{a:?} vs {b:?}");
+        }
+        assert_eq!(out.model_seq, 1);
+        assert_eq!(
+            out.model_age_ms as u64,
+            (now - (NOW - 30_000_000)) / 1_000_000
+        );
+        assert_eq!(out.gp_size, gp.len());
+        assert_eq!(out.robots_alive, 3);
+    }
+    // The test is not vacuous: the GP certifies the measured links, their rows are in the
+    // QP, and the obstacle near robot 1 gives a row too.
+    assert_eq!(out.tree.len(), 2);
+    assert!(
+        tick.report().min_tree_h > 0.0,
+        "{}",
+        tick.report().min_tree_h
+    );
+    assert_eq!(out.rows[2], 4);
+    assert!(out.rows[1] >= 1);
+    assert_eq!(out.outcome, StepOutcome::Solved);
+    assert!(
+        out.commands
+            .iter()
+            .all(|c| c.flags & command_flags::STOP == 0)
+    );
+    assert_eq!(tick.counters().normal, 4);
+
+    // Without a snapshot the model is the prior: every link uncertified (h < 0), so the hard
+    // QP is infeasible and the planner's recovery mode moves the team.
+    let mut tick = Tick::new(&s);
+    let input = TickInput {
+        now_ns: NOW,
+        started: Instant::now(),
+        states: Some(&states),
+        model: None,
+        readings: &readings,
+        goals: &s.goals,
+    };
+    tick.run(&input, &mut out);
+    assert_eq!(out.qp, Some(QpOutcome::Recovered));
+    assert_eq!(out.outcome, StepOutcome::Recovered);
+    assert_eq!(out.mode, CommandMode::Normal);
+    assert!(tick.report().min_tree_h < 0.0);
+    assert_eq!(
+        (tick.counters().recoveries, tick.counters().prior_only),
+        (1, 1)
+    );
+}
+
+#[test]
+fn malformed_snapshots_are_rejected_and_the_last_good_one_is_used() {
+    let s = setup(Method::Dcm);
+    let mut gp = trained_gp();
+    let mut slot = ModelSlot::<Box<ModelSnapshot>>::new(EPS, MAX_GP_POINTS);
+    assert!(matches!(
+        slot.offer(snapshot_of(&mut gp, 1, NOW - 1)),
+        Offer::Accepted { seq: 1, .. }
+    ));
+
+    // NaN in alpha.
+    let mut nan = snapshot_of(&mut gp, 2, NOW);
+    nan.alpha[3] = f64::NAN;
+    assert!(matches!(slot.offer(nan), Offer::Rejected { seq: 2, .. }));
+    // NaN deep in the Cholesky factor.
+    let mut nan_l = snapshot_of(&mut gp, 3, NOW);
+    let q = nan_l.q().unwrap();
+    nan_l.chol_row_mut(q - 1).unwrap()[1] = f64::NAN;
+    assert!(matches!(slot.offer(nan_l), Offer::Rejected { seq: 3, .. }));
+    // A wrong q, as another process could write it: larger than the arrays.
+    let mut bad_q = snapshot_of(&mut gp, 4, NOW);
+    // SAFETY: `q` is the u32 at byte offset 24 (pinned by dcm-msgs' layout tests); writing
+    // any u32 there leaves a valid ModelSnapshot (the accessors check q).
+    unsafe {
+        let p = (&mut *bad_q as *mut ModelSnapshot).cast::<u8>();
+        p.add(24).cast::<u32>().write(MAX_GP_POINTS as u32 + 1);
+    }
+    assert!(bad_q.q().is_err(), "the write hit q");
+    assert!(matches!(slot.offer(bad_q), Offer::Rejected { seq: 4, .. }));
+    // A wrong q the other way: one more point claimed than was written (its row is zero, so
+    // the factor's diagonal is 0).
+    let mut short = snapshot_of(&mut gp, 5, NOW);
+    let q = short.q().unwrap();
+    short.set_cholesky_row(q, &vec![0.0; q + 1]).unwrap();
+    assert!(matches!(slot.offer(short), Offer::Rejected { seq: 5, .. }));
+    assert_eq!((slot.accepted(), slot.rejected()), (1, 4));
+
+    // The tick runs on snapshot 1, and its commands equal the oracle on that GP.
+    let readings = table();
+    let states = states(NOW - 10_000_000);
+    let mut tick = Tick::new(&s);
+    let mut out = TickOutput::new(&s.ids);
+    let input = TickInput {
+        now_ns: NOW,
+        started: Instant::now(),
+        states: Some(&states),
+        model: slot.view(),
+        readings: &readings,
+        goals: &s.goals,
+    };
+    tick.run(&input, &mut out);
+    assert_eq!(out.model_seq, 1);
+    let mut online = GpLinkModel::new(gp.clone(), FORM, 6).with_prior(PriorMean::None, EPS);
+    let want = Oracle::new().step(
+        &mut online,
+        &states,
+        &s.goals,
+        &measured_by_hand(),
+        Method::Dcm,
+    );
+    assert_commands_match(&out, &want);
+}
+
+#[test]
+fn unusable_states_stop_the_team() {
+    let s = setup(Method::Dcm);
+    let readings = table();
+    let mut tick = Tick::new(&s);
+    let mut out = TickOutput::new(&s.ids);
+    let max_age = s.timing.max_state_age_ns;
+    let mut cases: Vec<(Option<Vec<RobotState>>, StateFault)> = vec![];
+    cases.push((None, StateFault::NoStates));
+    cases.push((
+        Some(states(NOW - max_age - 1_000_000)),
+        StateFault::TooOld { id: 0, age_ms: 201 },
+    ));
+    let mut missing = states(NOW);
+    missing.retain(|r| r.id != 1);
+    cases.push((Some(missing), StateFault::Missing { id: 1 }));
+    let mut dead = states(NOW);
+    dead[2].flags = 0; // robot 0 (states are in reverse id order)
+    cases.push((Some(dead), StateFault::NotAlive { id: 0 }));
+    for (k, (st, fault)) in cases.iter().enumerate() {
+        let input = TickInput {
+            now_ns: NOW,
+            started: Instant::now(),
+            states: st.as_deref(),
+            model: None,
+            readings: &readings,
+            goals: &s.goals,
+        };
+        tick.run(&input, &mut out);
+        assert_eq!(out.mode, CommandMode::FallbackStop);
+        assert_eq!(out.outcome, StepOutcome::NoInput);
+        assert_eq!(out.stop, Some(StopReason::States(*fault)));
+        assert_eq!(out.qp, None, "the step does not run");
+        assert!(
+            out.commands
+                .iter()
+                .all(|c| c.left == 0 && c.right == 0 && c.flags == command_flags::STOP)
+        );
+        assert_eq!(tick.counters().stale_states, k as u64 + 1);
+    }
+    // Exactly max_state_age old is still usable.
+    let fresh = states(NOW - max_age);
+    let input = TickInput {
+        now_ns: NOW,
+        started: Instant::now(),
+        states: Some(&fresh),
+        model: None,
+        readings: &readings,
+        goals: &s.goals,
+    };
+    tick.run(&input, &mut out);
+    assert_eq!(out.mode, CommandMode::Normal);
+}
+
+#[test]
+fn a_missed_deadline_stops_the_team() {
+    let mut s = setup(Method::Dcm);
+    s.timing.deadline_ns = 1;
+    let readings = table();
+    let states = states(NOW);
+    let mut tick = Tick::new(&s);
+    let mut out = TickOutput::new(&s.ids);
+    let input = TickInput {
+        now_ns: NOW,
+        started: Instant::now(),
+        states: Some(&states),
+        model: None,
+        readings: &readings,
+        goals: &s.goals,
+    };
+    tick.run(&input, &mut out);
+    assert_eq!(out.mode, CommandMode::FallbackStop);
+    assert_eq!(out.outcome, StepOutcome::FallbackStop);
+    assert!(matches!(out.stop, Some(StopReason::Deadline { .. })));
+    assert!(out.qp.is_some_and(QpOutcome::is_usable));
+    assert_eq!(tick.counters().deadline_misses, 1);
+}
+
+#[test]
+fn task_places_with_a_wrong_count_are_rejected_and_the_old_goals_kept() {
+    let s = setup(Method::Dcm);
+    let mut goals = Goals::new(&s.goals);
+    let mut msg = TaskPlaces {
+        header: Header::new(3, NOW),
+        count: 0,
+        _reserved: 0,
+        goals: [[0.0; 2]; dcm_msgs::MAX_ROBOTS],
+    };
+    for g in [[1.0, 1.0], [2.0, 2.0]] {
+        msg.push(g).unwrap();
+    }
+    assert_eq!(
+        goals.apply_message(&msg),
+        Err(TaskReject::Count { got: 2, want: 3 })
+    );
+    msg.push([f64::INFINITY, 0.0]).unwrap();
+    assert_eq!(
+        goals.apply_message(&msg),
+        Err(TaskReject::NonFinite { index: 2 })
+    );
+    assert_eq!(goals.as_slice(), s.goals.as_slice());
+
+    // The tick heads for the old goals: u_ref is goal_seeking toward them.
+    let readings = table();
+    let states = states(NOW);
+    let mut tick = Tick::new(&s);
+    let mut out = TickOutput::new(&s.ids);
+    let run = |tick: &mut Tick, out: &mut TickOutput, goals: &Goals| {
+        let input = TickInput {
+            now_ns: NOW,
+            started: Instant::now(),
+            states: Some(&states),
+            model: None,
+            readings: &readings,
+            goals: goals.as_slice(),
+        };
+        tick.run(&input, out);
+    };
+    run(&mut tick, &mut out, &goals);
+    for i in 0..3 {
+        let want = goal_seeking(out.x[i], s.goals[i], s.gain, s.control.alpha);
+        assert!((out.u_ref[i] - want).norm() < 1e-15);
+    }
+    // A valid change is taken.
+    msg.goals[2] = [0.0, 0.0];
+    goals.apply_message(&msg).unwrap();
+    run(&mut tick, &mut out, &goals);
+    let want = goal_seeking(out.x[2], Vec2::zeros(), s.gain, s.control.alpha);
+    assert!((out.u_ref[2] - want).norm() < 1e-15);
+}
+
+#[test]
+fn mccst_uses_the_disc_model_and_distance_candidates() {
+    let (range, tolerance) = (0.75, 1e-3);
+    let s = setup(Method::Mccst { range, tolerance });
+    let mut gp = trained_gp();
+    let mut slot = ModelSlot::<Box<ModelSnapshot>>::new(EPS, MAX_GP_POINTS);
+    slot.offer(snapshot_of(&mut gp, 1, NOW));
+    // Readings that would give a different graph under DCM: none at all.
+    let readings = ReadingTable::new(&[0, 1, 2]);
+    let states = states(NOW);
+    let mut tick = Tick::new(&s);
+    let mut out = TickOutput::new(&s.ids);
+    let mut oracle = Oracle::new();
+    let (x, _) = Oracle::points(&states);
+    // Candidates by hand from the distances: |x0 - x1| = 0.7, |x1 - x2| ~ 0.69, |x0 - x2| ~ 0.69
+    // (all within 0.75), computed rather than trusted.
+    let mut cand = vec![false; 9];
+    for i in 0..3 {
+        for j in 0..3 {
+            cand[i * 3 + j] = i != j && (x[i] - x[j]).norm() <= range + tolerance;
+        }
+    }
+    assert_eq!(cand.iter().filter(|&&c| c).count(), 6);
+    for k in 0..3u64 {
+        let input = TickInput {
+            now_ns: NOW + k,
+            started: Instant::now(),
+            // The snapshot is there but MCCST must not use it.
+            states: Some(&states),
+            model: slot.view(),
+            readings: &readings,
+            goals: &s.goals,
+        };
+        tick.run(&input, &mut out);
+        assert_eq!(tick.measured(), cand.as_slice());
+        let want = oracle.step(
+            &mut DiscLinkModel { range },
+            &states,
+            &s.goals,
+            &cand,
+            s.method,
+        );
+        assert_commands_match(&out, &want);
+        let tree: Vec<[u16; 2]> = oracle
+            .report
+            .tree
+            .iter()
+            .map(|e| [e.a as u16, e.b as u16])
+            .collect();
+        assert_eq!(out.tree, tree);
+        // The disc's h: R_c^2 - d^2 of every tree edge.
+        for (e, (hab, hba)) in tick.report().tree.iter().zip(&tick.report().tree_h) {
+            let h = range * range - (x[e.a] - x[e.b]).norm_squared();
+            assert!((hab - h).abs() < 1e-12 && (hba - h).abs() < 1e-12);
+        }
+    }
+    assert_eq!(out.model_seq, 0, "MCCST reports no model");
+    assert_eq!(tick.counters().prior_only, 0);
+}
+
+#[test]
+fn warm_up_holds_u_ref_at_zero_then_releases_it() {
+    let mut s = setup(Method::Dcm);
+    s.warmup_ns = 1_000_000_000;
+    let readings = table();
+    let mut tick = Tick::new(&s);
+    let mut out = TickOutput::new(&s.ids);
+    for (dt, warming) in [(0, true), (999_000_000, true), (1_000_000_000, false)] {
+        let now = NOW + dt;
+        let states = states(now);
+        let input = TickInput {
+            now_ns: now,
+            started: Instant::now(),
+            states: Some(&states),
+            model: None,
+            readings: &readings,
+            goals: &s.goals,
+        };
+        tick.run(&input, &mut out);
+        assert_eq!(out.warming_up, warming);
+        assert_eq!(out.u_ref.iter().all(|u| u.norm() == 0.0), warming);
+    }
+}
+
+#[test]
+fn gain_changes_only_to_valid_values() {
+    let s = setup(Method::Dcm);
+    let mut tick = Tick::new(&s);
+    assert!(tick.set_gain(0.5));
+    assert!(!tick.set_gain(f64::NAN));
+    assert!(!tick.set_gain(0.0));
+    assert_eq!(tick.gain(), 0.5);
+}

@@ -73,6 +73,9 @@ impl SdNotify {
     pub fn from_env() -> SdNotify {
         let sock = std::env::var("NOTIFY_SOCKET").ok().and_then(|path| {
             let s = UnixDatagram::unbound().ok()?;
+            // Never let a stalled reader block a daemon's loop: a full queue drops the
+            // notification instead.
+            s.set_nonblocking(true).ok()?;
             Some((s, path))
         });
         let watchdog_every = std::env::var("WATCHDOG_USEC")

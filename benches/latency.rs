@@ -1,0 +1,2 @@
+//! `cargo bench`: the latency benchmarks (see crates/dcm-bench).
+fn main() {}

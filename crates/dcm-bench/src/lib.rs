@@ -1,0 +1,1 @@
+//! Latency benchmarks of the dcm stack (being written).

@@ -1,0 +1,216 @@
+//! Learning: the data rule of Algorithm 1 (line alg:collected_Data: a reading R_ij >= psi
+//! becomes the sample ((x_i, x_j), R_ij - eps)) applied to the scenario's online GP
+//! (Sec. III-B; bounded active set with merge and LRU eviction, all in
+//! [`dcm_core::gp::OnlineGp`]).
+//!
+//! Every sample the rule accepts goes to a [`RecordSink`] (the sample log) *before* it is
+//! offered to the GP, and a replay offers the logged records through the same
+//! [`DataRule::offer`] path, so a restarted ingest rebuilds the same GP: the same records in
+//! the same order give the same inputs, labels and counts.
+
+use dcm_core::data::{DataRule, IngestCounts};
+use dcm_core::gp::{GpError, GpParams, OnlineGp};
+
+use crate::pairing::PairedSample;
+use crate::samplelog::{LogRecord, SampleLog};
+
+/// Where accepted samples are persisted.
+pub trait RecordSink {
+    /// Takes one accepted sample.
+    fn append(&mut self, rec: &LogRecord);
+}
+
+impl RecordSink for SampleLog {
+    fn append(&mut self, rec: &LogRecord) {
+        SampleLog::append(self, rec);
+    }
+}
+
+impl RecordSink for Vec<LogRecord> {
+    fn append(&mut self, rec: &LogRecord) {
+        self.push(*rec);
+    }
+}
+
+/// What happened to one sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Accepted, persisted and offered to the GP.
+    Learned,
+    /// R < psi: not learned from.
+    BelowPsi,
+    /// Non-finite reading or position: dropped.
+    Rejected,
+    /// Accepted and persisted, but the GP update failed numerically (counted).
+    GpFailed,
+}
+
+/// The data rule and the GP.
+#[derive(Clone)]
+pub struct Learner {
+    rule: DataRule,
+    gp: OnlineGp,
+    counts: IngestCounts,
+    learned: u64,
+    replayed: u64,
+    gp_errors: u64,
+    last_gp_error: Option<GpError>,
+}
+
+impl Learner {
+    /// An empty GP with `params` (validated by [`OnlineGp::new`]).
+    pub fn new(rule: DataRule, params: GpParams) -> Result<Self, GpError> {
+        Ok(Self {
+            rule,
+            gp: OnlineGp::new(params, 1)?,
+            counts: IngestCounts::default(),
+            learned: 0,
+            replayed: 0,
+            gp_errors: 0,
+            last_gp_error: None,
+        })
+    }
+
+    /// The data rule.
+    pub fn rule(&self) -> &DataRule {
+        &self.rule
+    }
+
+    /// The GP.
+    pub fn gp(&self) -> &OnlineGp {
+        &self.gp
+    }
+
+    /// The GP, mutable (for `alpha()`).
+    pub fn gp_mut(&mut self) -> &mut OnlineGp {
+        &mut self.gp
+    }
+
+    /// What the rule and the GP did with every sample so far (replayed ones included).
+    pub fn counts(&self) -> &IngestCounts {
+        &self.counts
+    }
+
+    /// Samples the GP learned from: replayed plus accepted since start (= records of the log).
+    pub fn samples_total(&self) -> u64 {
+        self.learned
+    }
+
+    /// Samples replayed from the log at start-up.
+    pub fn replayed(&self) -> u64 {
+        self.replayed
+    }
+
+    /// Failed GP updates.
+    pub fn gp_errors(&self) -> u64 {
+        self.gp_errors
+    }
+
+    /// The last GP failure.
+    pub fn last_gp_error(&self) -> Option<&GpError> {
+        self.last_gp_error.as_ref()
+    }
+
+    /// Applies the rule to a paired reading: accepted samples go to `sink`, then to the GP.
+    pub fn ingest(&mut self, p: &PairedSample, sink: &mut impl RecordSink) -> Verdict {
+        self.ingest_record(&LogRecord::from_paired(p), sink)
+    }
+
+    /// [`Learner::ingest`] on a record.
+    pub fn ingest_record(&mut self, rec: &LogRecord, sink: &mut impl RecordSink) -> Verdict {
+        if !rec.is_finite() {
+            self.counts.rejected += 1;
+            return Verdict::Rejected;
+        }
+        if rec.rssi() < self.rule.psi {
+            self.counts.below_psi += 1;
+            return Verdict::BelowPsi;
+        }
+        sink.append(rec);
+        self.apply(rec)
+    }
+
+    /// Offers a logged record (start-up replay) through the same path as a live sample.
+    pub fn replay(&mut self, rec: &LogRecord) -> Verdict {
+        self.replayed += 1;
+        self.apply(rec)
+    }
+
+    /// alpha = K^-1 y; call once per loop after the samples of the loop, not per sample.
+    pub fn refresh(&mut self) {
+        self.gp.refresh();
+    }
+
+    fn apply(&mut self, rec: &LogRecord) -> Verdict {
+        self.learned += 1;
+        let before = self.counts;
+        match self.rule.offer(
+            &mut self.gp,
+            rec.tx_vec(),
+            rec.rx_vec(),
+            rec.rssi(),
+            &mut self.counts,
+        ) {
+            Ok(()) if self.counts.below_psi > before.below_psi => Verdict::BelowPsi,
+            Ok(()) if self.counts.rejected > before.rejected => Verdict::Rejected,
+            Ok(()) => Verdict::Learned,
+            Err(e) => {
+                self.gp_errors += 1;
+                self.last_gp_error = Some(e);
+                Verdict::GpFailed
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rec(rssi: f32, x: f64) -> LogRecord {
+        LogRecord {
+            stamp_ns: 1,
+            tx: 0,
+            rx: 1,
+            rssi_db: rssi,
+            tx_pos: [x, 0.0],
+            rx_pos: [0.0, 1.0],
+        }
+    }
+
+    #[test]
+    fn rule_filters_before_the_sink_and_labels_are_r_minus_eps() {
+        let rule = DataRule {
+            eps: -25.0,
+            psi: -30.0,
+            ..DataRule::default()
+        };
+        let mut l = Learner::new(rule, GpParams::default()).unwrap();
+        let mut sink: Vec<LogRecord> = vec![];
+        assert_eq!(
+            l.ingest_record(&rec(-31.0, 0.0), &mut sink),
+            Verdict::BelowPsi
+        );
+        assert_eq!(
+            l.ingest_record(&rec(-30.0, 0.0), &mut sink),
+            Verdict::Learned
+        );
+        assert_eq!(
+            l.ingest_record(&rec(f32::NAN, 1.0), &mut sink),
+            Verdict::Rejected
+        );
+        let mut bad = rec(-20.0, 1.0);
+        bad.rx_pos[1] = f64::INFINITY;
+        assert_eq!(l.ingest_record(&bad, &mut sink), Verdict::Rejected);
+        assert_eq!(
+            l.ingest_record(&rec(-20.0, 2.0), &mut sink),
+            Verdict::Learned
+        );
+        assert_eq!(sink.len(), 2);
+        assert_eq!(l.samples_total(), 2);
+        assert_eq!(l.gp().labels(), &[-5.0, 5.0]);
+        assert_eq!(l.gp().inputs()[1], [2.0, 0.0, 0.0, 1.0]);
+        let c = l.counts();
+        assert_eq!((c.below_psi, c.rejected, c.appended), (1, 2, 2));
+    }
+}

@@ -1,0 +1,59 @@
+//! `dcm-ingest`: the learner daemon of the dcm base station (see the library docs).
+//!
+//! SIGTERM / SIGINT: flush and fsync the sample log, exit 0. SIGHUP: nothing is reloadable at
+//! run time; the totals are logged. Under systemd (Type=notify): READY=1 after the log replay
+//! and the ports, WATCHDOG=1 from the loop, STOPPING=1 at shutdown.
+
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use dcm_config::Site;
+use dcm_daemon::{Signals, init_logging};
+use dcm_ingest::cli::Args;
+use dcm_ingest::learner::Learner;
+use dcm_ingest::{RunOptions, run};
+use tracing::error;
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    init_logging();
+    match real_main(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            error!("{e:#}");
+            eprintln!("dcm-ingest: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn real_main(args: &Args) -> Result<()> {
+    let site = Site::load(&args.site).with_context(|| "loading the site".to_string())?;
+    let sc = &site.scenario;
+    // Validates the GP parameters the same way the run does.
+    Learner::new(sc.data, sc.gp).context("scenario GP parameters")?;
+    if args.check_config {
+        println!(
+            "{}: ok: site {:?}, {} robots, scenario {:?}, eps {} dB, psi {} dB, GP budget {}, state {}, ipc prefix {:?}, publish {} Hz",
+            args.site.display(),
+            site.config.name,
+            site.config.robots.len(),
+            sc.name,
+            sc.data.eps,
+            sc.data.psi,
+            sc.gp.budget,
+            site.config.state_dir.display(),
+            site.config.ipc_prefix,
+            site.config.ingest.publish_hz,
+        );
+        return Ok(());
+    }
+    let signals = Signals::install().context("installing signal handlers")?;
+    let opts = RunOptions {
+        discard_state: args.discard_state,
+        ..RunOptions::default()
+    };
+    run(&site, &opts, &signals)?;
+    Ok(())
+}

@@ -1,0 +1,427 @@
+//! End-to-end tests: the real binaries (`dcm-ingest`, `dcm-controller`, `dcm-bridge`,
+//! `dcm-fleet`) as separate processes on one machine, each stack with its own iceoryx2
+//! service prefix, UDP ports and state directory; faults are injected with signals.
+//! The test process observes the stack through iceoryx2 (controller status, model snapshots,
+//! robot states, commands) and through the fleet's ground-truth record (`truth.csv`).
+//!
+//! The stacks run one at a time (a lock): each one alone uses both cores of a small machine.
+
+use dcm_msgs::ports::DcmNode;
+use dcm_msgs::types::{CommandMode, ControllerStatus, ModelSnapshot, RobotStates, WheelCommands};
+use dcm_msgs::{monotonic_ns, services::unique_prefix};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+static SERIAL: Mutex<()> = Mutex::new(());
+static BUILT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+const N: usize = 5;
+
+/// Builds the four binaries with this test's profile and returns their folder.
+fn bins() -> PathBuf {
+    BUILT
+        .get_or_init(|| {
+            let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+            // target/<profile>/deps/e2e-<hash>
+            let dir = exe
+                .parent()
+                .and_then(Path::parent)
+                .ok_or("no target dir")?
+                .to_path_buf();
+            let mut cmd = Command::new(env!("CARGO"));
+            cmd.arg("build").current_dir(ROOT);
+            if dir.file_name().is_some_and(|n| n == "release") {
+                cmd.arg("--release");
+            }
+            for p in ["dcm-ingest", "dcm-controller", "dcm-bridge", "dcm-fleet"] {
+                cmd.args(["-p", p]);
+            }
+            let st = cmd.status().map_err(|e| e.to_string())?;
+            if !st.success() {
+                return Err(format!("cargo build failed: {st}"));
+            }
+            Ok(dir)
+        })
+        .clone()
+        .expect("building the binaries")
+}
+
+fn free_udp_block(len: u16) -> u16 {
+    for k in 0..200u32 {
+        let base = 20000 + ((std::process::id() * 7 + k * 101) % 30000) as u16;
+        let ok = (0..len).all(|i| std::net::UdpSocket::bind(("127.0.0.1", base + i)).is_ok());
+        if ok {
+            return base;
+        }
+    }
+    panic!("no free UDP port block");
+}
+
+struct Stack {
+    dir: PathBuf,
+    site: PathBuf,
+    prefix: String,
+    base: u16,
+    procs: Vec<(&'static str, Child)>,
+}
+
+impl Stack {
+    fn new(tag: &str) -> Stack {
+        let dir = std::env::temp_dir().join(format!("dcm-e2e-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let prefix = unique_prefix(tag);
+        let base = free_udp_block(N as u16 + 1);
+        let mut site = format!(
+            "name = \"e2e-{tag}\"\nscenario = \"{ROOT}/config/paper-5.toml\"\nworld = \"{ROOT}/data/dcm-rssi\"\nstate_dir = \"{}\"\nipc_prefix = \"{prefix}\"\n",
+            dir.join("state").display()
+        );
+        for i in 0..N {
+            site.push_str(&format!(
+                "[[robots]]\nid = {i}\naddr = \"127.0.0.1:{}\"\n",
+                base + 1 + i as u16
+            ));
+        }
+        site.push_str(&format!("[bridge]\nlisten = \"127.0.0.1:{base}\"\n"));
+        let path = dir.join("site.toml");
+        std::fs::write(&path, site).unwrap();
+        Stack {
+            dir,
+            site: path,
+            prefix,
+            base,
+            procs: vec![],
+        }
+    }
+
+    fn start(&mut self, name: &'static str) {
+        let log = std::fs::File::options()
+            .create(true)
+            .append(true)
+            .open(self.dir.join(format!("{name}.log")))
+            .unwrap();
+        let mut cmd = Command::new(bins().join(name));
+        if name == "dcm-fleet" {
+            cmd.args([
+                "--base",
+                &format!("127.0.0.1:{}", self.base),
+                "--scenario",
+                &format!("{ROOT}/config/paper-5.toml"),
+                "--world",
+                &format!("{ROOT}/data/dcm-rssi"),
+                "--bind-ip",
+                "127.0.0.1",
+                "--base-port",
+                &(self.base + 1).to_string(),
+                "--record",
+                &self.dir.join("fleet").display().to_string(),
+            ]);
+        } else {
+            cmd.args(["--site", &self.site.display().to_string()]);
+        }
+        let child = cmd
+            .stdout(Stdio::from(log.try_clone().unwrap()))
+            .stderr(Stdio::from(log))
+            .spawn()
+            .unwrap();
+        self.procs.retain(|(n, _)| *n != name);
+        self.procs.push((name, child));
+    }
+
+    fn start_all(&mut self) {
+        for p in ["dcm-ingest", "dcm-controller", "dcm-bridge", "dcm-fleet"] {
+            self.start(p);
+        }
+    }
+
+    fn signal(&mut self, name: &str, sig: libc::c_int) {
+        let (_, c) = self.procs.iter().find(|(n, _)| *n == name).unwrap();
+        // SAFETY: kill(2) on our own child.
+        unsafe {
+            libc::kill(c.id() as libc::pid_t, sig);
+        }
+    }
+
+    /// SIGTERM and wait; the exit code.
+    fn term(&mut self, name: &str) -> Option<i32> {
+        self.signal(name, libc::SIGTERM);
+        let (_, c) = self.procs.iter_mut().find(|(n, _)| *n == name).unwrap();
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(10) {
+            if let Ok(Some(st)) = c.try_wait() {
+                return st.code();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = c.kill();
+        None
+    }
+
+    fn kill9(&mut self, name: &str) {
+        self.signal(name, libc::SIGKILL);
+        let (_, c) = self.procs.iter_mut().find(|(n, _)| *n == name).unwrap();
+        let _ = c.wait();
+    }
+
+    fn log(&self, name: &str) -> String {
+        std::fs::read_to_string(self.dir.join(format!("{name}.log"))).unwrap_or_default()
+    }
+
+    fn truth(&self) -> Vec<Vec<f64>> {
+        let text = std::fs::read_to_string(self.dir.join("fleet/truth.csv")).unwrap_or_default();
+        let mut lines = text.lines();
+        let cols = lines.next().map_or(0, |h| h.split(',').count());
+        lines
+            .map(|l| {
+                l.split(',')
+                    .filter_map(|v| v.parse::<f64>().ok())
+                    .collect::<Vec<f64>>()
+            })
+            .filter(|v| v.len() == cols && cols > 0)
+            .collect()
+    }
+}
+
+impl Drop for Stack {
+    fn drop(&mut self) {
+        for (_, c) in self.procs.iter_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// truth.csv columns: t, min_dist, min_clearance, lambda2_smooth, lambda2_nearest, then per
+/// robot x, y, theta, px, py, left, right, stopped, cmd_age_ms.
+fn robot_col(i: usize, k: usize) -> usize {
+    5 + 9 * i + k
+}
+
+fn wait_for<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T> {
+    let t0 = Instant::now();
+    while t0.elapsed() < timeout {
+        if let Some(v) = f() {
+            return Some(v);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    None
+}
+
+fn lock() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+#[test]
+fn stack_keeps_the_team_connected_safe_and_moving() {
+    let _g = lock();
+    let mut s = Stack::new("run");
+    s.start_all();
+    let node = DcmNode::new("e2e-run", &s.prefix).unwrap();
+    let mut status = node.latest::<ControllerStatus>().unwrap();
+    let mut model = node.latest::<ModelSnapshot>().unwrap();
+    let q_at = |model: &mut dcm_msgs::ports::Latest<ModelSnapshot>| {
+        let _ = model.poll();
+        model.get().and_then(|m| m.q().ok()).unwrap_or(0)
+    };
+    std::thread::sleep(Duration::from_secs(6));
+    let q_early = q_at(&mut model);
+    let _ = status.poll();
+    let first = status.get().map(|st| (st.tick, st.deadline_misses));
+    std::thread::sleep(Duration::from_secs(18));
+    let q_late = q_at(&mut model);
+    let _ = status.poll();
+    let last = status
+        .get()
+        .map(|st| (st.tick, st.deadline_misses, st.qp_failures));
+    for p in ["dcm-controller", "dcm-bridge", "dcm-ingest", "dcm-fleet"] {
+        assert_eq!(s.term(p), Some(0), "{p} exit; log:\n{}", s.log(p));
+    }
+    let rows = s.truth();
+    assert!(rows.len() > 1000, "truth rows: {}", rows.len());
+    let t_end = rows.last().unwrap()[0];
+    assert!(t_end >= 20.0, "ran {t_end} s");
+    // The true graph stays strongly connected (smooth truth) and nobody collides.
+    let min_l2 = rows.iter().map(|r| r[3]).fold(f64::INFINITY, f64::min);
+    let min_d = rows.iter().map(|r| r[1]).fold(f64::INFINITY, f64::min);
+    assert!(min_l2 > 0.0, "lambda_2 reached {min_l2}");
+    // R_s = 0.28 m; the sampled-data bound (dt (2 alpha)^2 / gamma on h) and unicycle tracking
+    // of the control point allow a couple of centimetres.
+    assert!(min_d > 0.25, "min distance {min_d}");
+    // Progress toward the task places.
+    let s0 = dcm_config::Site::load(&s.site).unwrap();
+    let goals = s0.scenario.goals();
+    let dist = |r: &Vec<f64>| {
+        (0..N)
+            .map(|i| {
+                ((r[robot_col(i, 3)] - goals[i].x).powi(2)
+                    + (r[robot_col(i, 4)] - goals[i].y).powi(2))
+                .sqrt()
+            })
+            .sum::<f64>()
+            / N as f64
+    };
+    let (d0, d1) = (dist(&rows[0]), dist(rows.last().unwrap()));
+    assert!(
+        d1 < d0 - 0.3,
+        "mean distance to task places {d0:.2} -> {d1:.2}"
+    );
+    // The GP grows; the loop keeps its deadlines.
+    assert!(
+        q_late > q_early && q_early > 0,
+        "GP size {q_early} -> {q_late}"
+    );
+    let (t0, m0) = first.expect("controller status");
+    let (t1, m1, _) = last.expect("controller status");
+    let ticks = t1 - t0;
+    assert!(ticks > 300, "ticks {ticks}");
+    assert!(
+        (m1 - m0) * 100 < ticks,
+        "deadline misses {} of {ticks}",
+        m1 - m0
+    );
+    eprintln!(
+        "e2e run: {t_end:.1} s, min lambda2 {min_l2:.3}, min distance {min_d:.3} m, distance to task places {d0:.2} -> {d1:.2} m, GP {q_early} -> {q_late}, deadline misses {} / {ticks}",
+        m1 - m0
+    );
+}
+
+#[test]
+fn killing_ingest_keeps_the_loop_and_a_restart_reloads_the_samples() {
+    let _g = lock();
+    let mut s = Stack::new("ingest");
+    s.start_all();
+    let node = DcmNode::new("e2e-ingest", &s.prefix).unwrap();
+    let mut status = node.latest::<ControllerStatus>().unwrap();
+    let mut model = node.latest::<ModelSnapshot>().unwrap();
+    let mut cmds = node.latest::<WheelCommands>().unwrap();
+    std::thread::sleep(Duration::from_secs(8));
+    let _ = model.poll();
+    let q_before = model.get().and_then(|m| m.q().ok()).unwrap_or(0);
+    assert!(q_before > 0, "no model before the kill");
+    s.kill9("dcm-ingest");
+    let _ = status.poll();
+    let tick0 = status.get().map_or(0, |st| st.tick);
+    std::thread::sleep(Duration::from_secs(3));
+    let _ = status.poll();
+    let tick1 = status.get().map_or(0, |st| st.tick);
+    assert!(
+        tick1 >= tick0 + 40,
+        "controller stalled without ingest: {tick0} -> {tick1}"
+    );
+    let _ = cmds.poll();
+    let normal = cmds
+        .get()
+        .is_some_and(|c| c.mode().ok() == Some(CommandMode::Normal));
+    assert!(normal, "controller stopped commanding without ingest");
+    // Restart: the new ingest replays its log and publishes a model at least as large.
+    let seq_before = model.get().map_or(0, |m| m.header.seq);
+    s.start("dcm-ingest");
+    let q_after = wait_for(Duration::from_secs(20), || {
+        let _ = model.poll();
+        model
+            .get()
+            .filter(|m| m.header.seq != seq_before)
+            .and_then(|m| m.q().ok())
+    })
+    .expect("no model from the restarted ingest");
+    assert!(
+        q_after >= q_before,
+        "restarted ingest lost data: {q_before} -> {q_after}"
+    );
+    for p in ["dcm-controller", "dcm-bridge", "dcm-ingest", "dcm-fleet"] {
+        assert_eq!(s.term(p), Some(0), "{p} exit; log:\n{}", s.log(p));
+    }
+    eprintln!(
+        "e2e ingest restart: GP {q_before} before kill -9, {q_after} after restart; controller ticks {tick0} -> {tick1} while ingest was down"
+    );
+}
+
+#[test]
+fn killing_the_controller_stops_every_robot_within_250_ms_of_the_last_command() {
+    let _g = lock();
+    let mut s = Stack::new("ctl");
+    s.start_all();
+    let node = DcmNode::new("e2e-ctl", &s.prefix).unwrap();
+    let mut cmds = node.latest::<WheelCommands>().unwrap();
+    let mut states = node.latest::<RobotStates>().unwrap();
+    std::thread::sleep(Duration::from_secs(6));
+    let moving = |states: &mut dcm_msgs::ports::Latest<RobotStates>| {
+        let _ = states.poll();
+        states.get().and_then(|m| m.as_slice().ok()).map(|rs| {
+            rs.iter()
+                .filter(|r| r.v.abs() > 1e-4 || r.w.abs() > 1e-4)
+                .count()
+        })
+    };
+    assert!(
+        moving(&mut states).unwrap_or(0) > 0,
+        "robots not moving before the kill"
+    );
+    // Track the newest command up to the kill.
+    let _ = cmds.poll();
+    s.kill9("dcm-controller");
+    let _ = cmds.poll();
+    let last_cmd = cmds.get().map(|c| c.header.stamp_ns).expect("commands");
+    let stopped_at = wait_for(Duration::from_secs(3), || {
+        let _ = states.poll();
+        let m = states.get()?;
+        let rs = m.as_slice().ok()?;
+        (rs.len() == N
+            && rs
+                .iter()
+                .all(|r| r.v.abs() < 1e-6 && r.w.abs() < 1e-6 && r.stamp_ns > last_cmd))
+        .then(|| rs.iter().map(|r| r.stamp_ns).max().unwrap_or(0))
+    })
+    .expect("robots never stopped after the controller died");
+    let dt_ms = (stopped_at.saturating_sub(last_cmd)) as f64 / 1e6;
+    // The bridge stops the robots 250 ms after the last fresh command; what we can observe is
+    // the telemetry that shows it: + one bridge period (20 ms) + one telemetry period (50 ms)
+    // + one physics tick (10 ms).
+    assert!(
+        dt_ms <= 250.0 + 20.0 + 50.0 + 10.0 + 20.0,
+        "robots stopped {dt_ms:.0} ms after the last command"
+    );
+    let now = monotonic_ns();
+    assert!(now > last_cmd);
+    for p in ["dcm-bridge", "dcm-ingest", "dcm-fleet"] {
+        assert_eq!(s.term(p), Some(0), "{p} exit; log:\n{}", s.log(p));
+    }
+    eprintln!(
+        "e2e controller kill: all robots stopped (observed in telemetry) {dt_ms:.0} ms after the last command"
+    );
+}
+
+#[test]
+fn sigterm_stops_the_robots_and_every_process_exits_zero() {
+    let _g = lock();
+    let mut s = Stack::new("term");
+    s.start_all();
+    std::thread::sleep(Duration::from_secs(6));
+    for p in ["dcm-controller", "dcm-bridge", "dcm-ingest"] {
+        assert_eq!(s.term(p), Some(0), "{p} exit; log:\n{}", s.log(p));
+    }
+    std::thread::sleep(Duration::from_millis(600));
+    assert_eq!(
+        s.term("dcm-fleet"),
+        Some(0),
+        "fleet exit; log:\n{}",
+        s.log("dcm-fleet")
+    );
+    let rows = s.truth();
+    let last = rows.last().expect("truth rows");
+    for i in 0..N {
+        assert_eq!(
+            last[robot_col(i, 7)],
+            1.0,
+            "robot {i} still driving at the end"
+        );
+    }
+    assert!(
+        s.log("dcm-bridge").to_lowercase().contains("stop"),
+        "bridge log does not mention stopping"
+    );
+}

@@ -60,7 +60,9 @@ impl Default for RunOptions {
             max_samples_per_loop: 4096,
             max_loop_work: Duration::from_millis(50),
             idle_wait: Duration::from_millis(2),
-            flush_every: Duration::from_millis(200),
+            // One write(2) per loop that accepted samples: a kill -9 loses nothing that
+            // reached the GP.
+            flush_every: Duration::ZERO,
             pending_capacity: DEFAULT_PENDING_CAPACITY,
             summary_every: Duration::from_secs(1),
         }
@@ -353,6 +355,12 @@ impl Ingest {
 
     /// Publishes the model now.
     pub fn publish(&mut self) {
+        // Every sample a published model holds is in the log first (in the kernel's page
+        // cache, which survives a kill -9 of this process): a restart never publishes less.
+        if let Err(e) = self.log.flush() {
+            self.counters.log_errors += 1;
+            warn!("flushing the sample log before publishing failed: {e}");
+        }
         let t0 = Instant::now();
         let total = self.learner.samples_total();
         let Self {

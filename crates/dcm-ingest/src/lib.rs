@@ -55,7 +55,7 @@
 //! | 52..56 | CRC-32 of bytes 0..52                               |
 //!
 //! Rules:
-//! - records are buffered and written at least every 200 ms, and on shutdown, which also
+//! - records are written (one write(2)) after every loop that accepted samples and always before a model is published, so a kill -9 never loses a sample a published model holds; on shutdown, which also
 //!   fsyncs; a failed write is cut back and retried, so the file always ends in whole records
 //!   unless the process dies mid-write;
 //! - on start the records are replayed, in order, through the same `DataRule::offer` ->

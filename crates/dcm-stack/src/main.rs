@@ -17,7 +17,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 #[derive(Parser)]
-#[command(name = "dcm-stack", about = "Run the whole dcm stack on the simulated fleet")]
+#[command(
+    name = "dcm-stack",
+    about = "Run the whole dcm stack on the simulated fleet"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -75,7 +78,9 @@ fn build_siblings() -> Result<()> {
     for p in PROCESSES {
         cmd.args(["-p", p]);
     }
-    let st = cmd.status().context("running cargo build for the daemons")?;
+    let st = cmd
+        .status()
+        .context("running cargo build for the daemons")?;
     if !st.success() {
         bail!("building the daemons failed ({st})");
     }
@@ -114,7 +119,11 @@ fn terminate(p: &mut Proc, timeout: Duration) -> Result<i32> {
         if t0.elapsed() > timeout {
             let _ = p.child.kill();
             let _ = p.child.wait();
-            bail!("{} did not exit within {:?} of SIGTERM; killed", p.name, timeout);
+            bail!(
+                "{} did not exit within {:?} of SIGTERM; killed",
+                p.name,
+                timeout
+            );
         }
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -122,10 +131,20 @@ fn terminate(p: &mut Proc, timeout: Duration) -> Result<i32> {
 
 fn main() -> Result<()> {
     let Cli {
-        cmd: Cmd::Run { site, duration_s, out, keep_state, loss, delay_ms },
+        cmd:
+            Cmd::Run {
+                site,
+                duration_s,
+                out,
+                keep_state,
+                loss,
+                delay_ms,
+            },
     } = Cli::parse();
     let s = Site::load(&site).with_context(|| format!("site {}", site.display()))?;
-    if PROCESSES.iter().any(|p| bin_dir().map(|d| !d.join(p).exists()).unwrap_or(true))
+    if PROCESSES
+        .iter()
+        .any(|p| bin_dir().map(|d| !d.join(p).exists()).unwrap_or(true))
         || std::env::var_os("CARGO").is_some()
     {
         build_siblings()?;
@@ -167,8 +186,13 @@ fn main() -> Result<()> {
     if delay_ms > 0 {
         fleet_args.extend(["--delay-ms".into(), delay_ms.to_string()]);
     }
-    println!("dcm-stack: site {} ({} robots), output {}", s.config.name, s.config.robots.len(), out.display());
-    let mut procs = vec![
+    println!(
+        "dcm-stack: site {} ({} robots), output {}",
+        s.config.name,
+        s.config.robots.len(),
+        out.display()
+    );
+    let mut procs = [
         spawn("dcm-ingest", &site_arg, &logs)?,
         spawn("dcm-controller", &site_arg, &logs)?,
         spawn("dcm-bridge", &site_arg, &logs)?,
@@ -177,11 +201,18 @@ fn main() -> Result<()> {
     let goals = s.scenario.goals();
     let t0 = Instant::now();
     let mut failed = None;
-    while !stop.load(Ordering::Relaxed) && (duration_s <= 0.0 || t0.elapsed().as_secs_f64() < duration_s) {
+    while !stop.load(Ordering::Relaxed)
+        && (duration_s <= 0.0 || t0.elapsed().as_secs_f64() < duration_s)
+    {
         std::thread::sleep(Duration::from_secs(1));
         for p in procs.iter_mut() {
             if let Ok(Some(st)) = p.child.try_wait() {
-                failed = Some(format!("{} exited early with {st}; see {}/{}.log", p.name, logs.display(), p.name));
+                failed = Some(format!(
+                    "{} exited early with {st}; see {}/{}.log",
+                    p.name,
+                    logs.display(),
+                    p.name
+                ));
             }
         }
         if failed.is_some() {

@@ -21,9 +21,15 @@ struct Row {
 }
 
 fn parse(path: &Path) -> Result<(Vec<String>, Vec<Row>)> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut lines = text.lines();
-    let header: Vec<String> = lines.next().unwrap_or("").split(',').map(str::to_string).collect();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap_or("")
+        .split(',')
+        .map(str::to_string)
+        .collect();
     let col = |name: &str| header.iter().position(|h| h == name);
     let n = header.iter().filter(|h| h.starts_with("px")).count();
     let mut rows = vec![];
@@ -32,8 +38,14 @@ fn parse(path: &Path) -> Result<(Vec<String>, Vec<Row>)> {
         if v.len() != header.len() {
             continue; // a partially flushed last line
         }
-        let f = |name: &str| col(name).and_then(|c| v[c].parse::<f64>().ok()).unwrap_or(f64::NAN);
-        let p = (0..n).map(|i| Vec2::new(f(&format!("px{i}")), f(&format!("py{i}")))).collect();
+        let f = |name: &str| {
+            col(name)
+                .and_then(|c| v[c].parse::<f64>().ok())
+                .unwrap_or(f64::NAN)
+        };
+        let p = (0..n)
+            .map(|i| Vec2::new(f(&format!("px{i}")), f(&format!("py{i}"))))
+            .collect();
         let stopped = (0..n).map(|i| f(&format!("stopped{i}")) != 0.0).collect();
         rows.push(Row {
             t: f("t_s"),
@@ -49,7 +61,11 @@ fn parse(path: &Path) -> Result<(Vec<String>, Vec<Row>)> {
 }
 
 fn goal_dist(p: &[Vec2], goals: &[Vec2]) -> f64 {
-    p.iter().zip(goals).map(|(a, b)| (a - b).norm()).sum::<f64>() / p.len().max(1) as f64
+    p.iter()
+        .zip(goals)
+        .map(|(a, b)| (a - b).norm())
+        .sum::<f64>()
+        / p.len().max(1) as f64
 }
 
 /// The once-a-second progress line (None until the fleet has written a row).
@@ -121,32 +137,59 @@ fn plot_metrics(rows: &[Row], r_s: f64, path: &Path) -> Result<()> {
     let t_max = rows.last().map_or(1.0, |r| r.t).max(1e-3);
     let l2_max = rows.iter().map(|r| r.l2s.max(r.l2n)).fold(0.5, f64::max) * 1.1;
     let mut c = ChartBuilder::on(&panels[0])
-        .caption("lambda_2 of the true graph (blue: smooth, red: nearest)", ("sans-serif", 18))
+        .caption(
+            "lambda_2 of the true graph (blue: smooth, red: nearest)",
+            ("sans-serif", 18),
+        )
         .margin(12)
         .x_label_area_size(30)
         .y_label_area_size(45)
         .build_cartesian_2d(0.0..t_max, 0.0..l2_max)
         .map_err(err)?;
     c.configure_mesh().draw().map_err(err)?;
-    c.draw_series(LineSeries::new(rows.iter().map(|r| (r.t, r.l2s)), BLUE.stroke_width(2))).map_err(err)?;
-    c.draw_series(LineSeries::new(rows.iter().map(|r| (r.t, r.l2n)), RED.stroke_width(1))).map_err(err)?;
-    let d_max = rows.iter().map(|r| r.min_dist.min(r.min_clear)).fold(0.5, f64::max) * 1.1;
+    c.draw_series(LineSeries::new(
+        rows.iter().map(|r| (r.t, r.l2s)),
+        BLUE.stroke_width(2),
+    ))
+    .map_err(err)?;
+    c.draw_series(LineSeries::new(
+        rows.iter().map(|r| (r.t, r.l2n)),
+        RED.stroke_width(1),
+    ))
+    .map_err(err)?;
+    let d_max = rows
+        .iter()
+        .map(|r| r.min_dist.min(r.min_clear))
+        .fold(0.5, f64::max)
+        * 1.1;
     let mut c = ChartBuilder::on(&panels[1])
-        .caption("D_min to robots/obstacles (m), R_s in black", ("sans-serif", 18))
+        .caption(
+            "D_min to robots/obstacles (m), R_s in black",
+            ("sans-serif", 18),
+        )
         .margin(12)
         .x_label_area_size(30)
         .y_label_area_size(45)
         .build_cartesian_2d(0.0..t_max, 0.0..d_max)
         .map_err(err)?;
     c.configure_mesh().draw().map_err(err)?;
-    c.draw_series(LineSeries::new(rows.iter().map(|r| (r.t, r.min_dist.min(r.min_clear))), BLUE.stroke_width(2)))
+    c.draw_series(LineSeries::new(
+        rows.iter().map(|r| (r.t, r.min_dist.min(r.min_clear))),
+        BLUE.stroke_width(2),
+    ))
+    .map_err(err)?;
+    c.draw_series(LineSeries::new(vec![(0.0, r_s), (t_max, r_s)], BLACK))
         .map_err(err)?;
-    c.draw_series(LineSeries::new(vec![(0.0, r_s), (t_max, r_s)], BLACK)).map_err(err)?;
     root.present().map_err(err)?;
     Ok(())
 }
 
-fn plot_paths(rows: &[Row], goals: &[Vec2], map: &dcm_world::OccupancyMap, path: &Path) -> Result<()> {
+fn plot_paths(
+    rows: &[Row],
+    goals: &[Vec2],
+    map: &dcm_world::OccupancyMap,
+    path: &Path,
+) -> Result<()> {
     let b = map.bounds();
     let w = 700u32;
     let h = ((b.max.y - b.min.y) / (b.max.x - b.min.x) * f64::from(w)) as u32;
@@ -158,16 +201,31 @@ fn plot_paths(rows: &[Row], goals: &[Vec2], map: &dcm_world::OccupancyMap, path:
         .map_err(err)?;
     let res = map.resolution();
     c.draw_series(map.occupied_centers().iter().map(|p| {
-        Rectangle::new([(p.x - res / 2.0, p.y - res / 2.0), (p.x + res / 2.0, p.y + res / 2.0)], RGBColor(90, 90, 90).filled())
+        Rectangle::new(
+            [
+                (p.x - res / 2.0, p.y - res / 2.0),
+                (p.x + res / 2.0, p.y + res / 2.0),
+            ],
+            RGBColor(90, 90, 90).filled(),
+        )
     }))
     .map_err(err)?;
     let colors = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK];
     let n = rows.first().map_or(0, |r| r.p.len());
     for i in 0..n {
         let col = colors[i % colors.len()];
-        c.draw_series(LineSeries::new(rows.iter().map(|r| (r.p[i].x, r.p[i].y)), col.stroke_width(2))).map_err(err)?;
+        c.draw_series(LineSeries::new(
+            rows.iter().map(|r| (r.p[i].x, r.p[i].y)),
+            col.stroke_width(2),
+        ))
+        .map_err(err)?;
         if let Some(g) = goals.get(i) {
-            c.draw_series(std::iter::once(Cross::new((g.x, g.y), 8, col.stroke_width(3)))).map_err(err)?;
+            c.draw_series(std::iter::once(Cross::new(
+                (g.x, g.y),
+                8,
+                col.stroke_width(3),
+            )))
+            .map_err(err)?;
         }
     }
     root.present().map_err(err)?;

@@ -49,6 +49,65 @@ enum Cmd {
         #[arg(long, default_value_t = 0)]
         delay_ms: u64,
     },
+    /// Change the task places of a running controller (publishes `TaskPlaces` on the site's
+    /// iceoryx2 prefix). The controller applies them all-or-nothing: one finite place per robot.
+    SetTasks {
+        /// Site file (for the IPC prefix and the team size).
+        #[arg(long, default_value = "config/site.toml")]
+        site: PathBuf,
+        /// The places, `x,y` per robot in id order, separated by `;` (e.g. "-3.9,3.9;-3.0,3.95;...").
+        #[arg(long)]
+        goals: String,
+    },
+}
+
+fn set_tasks(site: &Path, goals: &str) -> Result<()> {
+    use dcm_msgs::ports::DcmNode;
+    use dcm_msgs::types::{Message, TaskPlaces};
+    let s = Site::load(site).with_context(|| format!("site {}", site.display()))?;
+    let mut places = vec![];
+    for (k, g) in goals
+        .split(';')
+        .filter(|g| !g.trim().is_empty())
+        .enumerate()
+    {
+        let v: Vec<f64> = g
+            .split(',')
+            .map(|c| c.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("place {k}: `{g}` is not `x,y`"))?;
+        if v.len() != 2 || !v.iter().all(|c| c.is_finite()) {
+            bail!("place {k}: `{g}` is not two finite numbers `x,y`");
+        }
+        places.push([v[0], v[1]]);
+    }
+    if places.len() != s.config.robots.len() {
+        bail!(
+            "{} places given, the site has {} robots",
+            places.len(),
+            s.config.robots.len()
+        );
+    }
+    let node = DcmNode::new("dcm-set-tasks", &s.config.ipc_prefix)?;
+    let mut out = node.outbox::<TaskPlaces>()?;
+    out.publish_in_place(|m: &mut TaskPlaces| {
+        m.clear();
+        for p in &places {
+            m.push(*p)?;
+        }
+        m.validate()
+    })?;
+    // Stay up briefly so the controller's next ticks pick the sample up (history 1).
+    for _ in 0..25 {
+        out.update_connections()?;
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    println!(
+        "published {} task places on prefix `{}`",
+        places.len(),
+        s.config.ipc_prefix
+    );
+    Ok(())
 }
 
 struct Proc {
@@ -130,17 +189,17 @@ fn terminate(p: &mut Proc, timeout: Duration) -> Result<i32> {
 }
 
 fn main() -> Result<()> {
-    let Cli {
-        cmd:
-            Cmd::Run {
-                site,
-                duration_s,
-                out,
-                keep_state,
-                loss,
-                delay_ms,
-            },
-    } = Cli::parse();
+    let (site, duration_s, out, keep_state, loss, delay_ms) = match Cli::parse().cmd {
+        Cmd::Run {
+            site,
+            duration_s,
+            out,
+            keep_state,
+            loss,
+            delay_ms,
+        } => (site, duration_s, out, keep_state, loss, delay_ms),
+        Cmd::SetTasks { site, goals } => return set_tasks(&site, &goals),
+    };
     let s = Site::load(&site).with_context(|| format!("site {}", site.display()))?;
     if PROCESSES
         .iter()

@@ -220,9 +220,18 @@ fn smooth_tx_kernel_weights_transmitters() {
     // Far away the nearest transmitter (index 8, the upper-right one) dominates.
     let wide = SmoothTruth::new(&ds, &map, SmoothConfig::default()).unwrap();
     assert!((wide.rssi(Vec2::new(40.0, 40.0), rx) - level(8)).abs() < 1e-9);
-    // With the default bandwidth the corner grid point mixes in its (weaker) neighbours
-    // 1, 3 and 4, with weight decreasing with distance.
-    let v = wide.rssi(ds.transmitters[0].pos, rx);
+    // With a bandwidth of 0.3 m the corner grid point mixes in its (weaker) neighbours
+    // 1, 3 and 4 (0.48 and 0.68 m away), with weight decreasing with distance.
+    let mixing = SmoothTruth::new(
+        &ds,
+        &map,
+        SmoothConfig {
+            bw_tx: 0.3,
+            ..SmoothConfig::default()
+        },
+    )
+    .unwrap();
+    let v = mixing.rssi(ds.transmitters[0].pos, rx);
     assert!(v < level(0) - 0.5 && v > (level(1) + level(3)) / 2.0, "{v}");
 }
 

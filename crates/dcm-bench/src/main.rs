@@ -1,0 +1,163 @@
+//! `dcm-bench`: the latency benchmarks of the dcm stack (see the crate docs and
+//! `dcm-bench --help`).
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use dcm_bench::scene::Env;
+use dcm_bench::suite::{self, Opts};
+use dcm_bench::{ctrl, ipc, report};
+
+#[derive(Parser)]
+#[command(
+    name = "dcm-bench",
+    about = "Latency benchmarks of the dcm stack (issue 4)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(clap::Args, Clone)]
+struct Common {
+    /// Results folder (CSV tables; `report` also writes report.md and the plots here).
+    #[arg(long, default_value = "results/bench")]
+    out: PathBuf,
+    /// The quick suite (fewer cells and samples; what `cargo bench` runs).
+    #[arg(long)]
+    quick: bool,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Controller step (current StepPlanner and the prototype of the recommended change) vs
+    /// team size N and GP size Q.
+    Step {
+        #[command(flatten)]
+        common: Common,
+        /// Team sizes.
+        #[arg(long, value_delimiter = ',', default_values_t = ctrl::SIZES)]
+        sizes: Vec<usize>,
+        /// GP active-set sizes.
+        #[arg(long, value_delimiter = ',', default_values_t = ctrl::GP_SIZES)]
+        gp_sizes: Vec<usize>,
+        /// Skip the prototype.
+        #[arg(long)]
+        no_proposal: bool,
+    },
+    /// GP append + evict vs refactorising; snapshot publishing.
+    Ingest {
+        #[command(flatten)]
+        common: Common,
+    },
+    /// The QP alone vs team size.
+    Qp {
+        #[command(flatten)]
+        common: Common,
+    },
+    /// iceoryx2 hop and round trip between two processes, UDP loopback as the reference.
+    Ipc {
+        #[command(flatten)]
+        common: Common,
+        /// Run both processes under SCHED_FIFO (writes ipc-rt.csv).
+        #[arg(long)]
+        rt: bool,
+    },
+    /// Telemetry in -> command out through the three daemons (N = 5 and 20).
+    E2e {
+        #[command(flatten)]
+        common: Common,
+    },
+    /// The full stack for `--minutes` with data accumulating; writes soak.csv.
+    Soak {
+        /// Results folder.
+        #[arg(long, default_value = "results/bench")]
+        out: PathBuf,
+        /// Length (minutes).
+        #[arg(long, default_value_t = 30)]
+        minutes: usize,
+        /// New task places this often (s).
+        #[arg(long, default_value_t = 60.0)]
+        retask_s: f64,
+    },
+    /// Runs every suite except the soak (unless --reuse) and writes report.md and the plots;
+    /// a soak.csv already in the folder is included.
+    Report {
+        #[command(flatten)]
+        common: Common,
+        /// Only render from the CSV tables already in the folder.
+        #[arg(long)]
+        reuse: bool,
+        /// Suites to skip (step, ingest, qp, ipc, e2e).
+        #[arg(long, value_delimiter = ',')]
+        skip: Vec<String>,
+    },
+}
+
+fn main() -> Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some(ipc::PEER_ARG) {
+        return ipc::peer_main(&args[2..]);
+    }
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Step {
+            common,
+            sizes,
+            gp_sizes,
+            no_proposal,
+        } => {
+            let o = opts(&common);
+            suite::write_machine(&o)?;
+            let env = Env::load()?;
+            suite::step(&env, &o, &sizes, &gp_sizes, !no_proposal)?;
+            if !no_proposal {
+                suite::quality(&env, &o)?;
+            }
+        }
+        Cmd::Ingest { common } => {
+            let o = opts(&common);
+            suite::ingest(&Env::load()?, &o, &ctrl::GP_SIZES)?;
+        }
+        Cmd::Qp { common } => {
+            let o = opts(&common);
+            suite::qp(&Env::load()?, &o, &ctrl::SIZES)?;
+        }
+        Cmd::Ipc { common, rt } => {
+            suite::ipc(&opts(&common), rt)?;
+        }
+        Cmd::E2e { common } => {
+            let o = opts(&common);
+            suite::e2e(&Env::load()?, &o, &[5, 20])?;
+        }
+        Cmd::Soak {
+            out,
+            minutes,
+            retask_s,
+        } => {
+            suite::soak(&Env::load()?, &out, minutes, retask_s)?;
+        }
+        Cmd::Report {
+            common,
+            reuse,
+            skip,
+        } => {
+            let o = opts(&common);
+            if !reuse {
+                report::run_all(&o, &skip)?;
+            }
+            let md = report::render(&o.out)?;
+            println!("{md}");
+            println!("wrote {}", o.out.join("report.md").display());
+        }
+    }
+    Ok(())
+}
+
+fn opts(c: &Common) -> Opts {
+    Opts {
+        out: c.out.clone(),
+        quick: c.quick,
+    }
+}

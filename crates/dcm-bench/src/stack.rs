@@ -1,0 +1,308 @@
+//! Running the daemons for the end-to-end and soak benchmarks: a private site (own service
+//! prefix, own UDP ports, own state folder) so that the run cannot collide with another stack
+//! on the machine, the processes, their memory.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use dcm_core::link::BarrierForm;
+use dcm_core::prior::PriorMean;
+use dcm_msgs::services;
+use dcm_world::scenario::{RobotSpec, Scenario};
+use rand::Rng;
+
+/// Where the daemons' binaries are: next to this executable (`target/release`), or one level
+/// up when this is a `cargo bench` harness in `target/release/deps`.
+pub fn bin_dir() -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating the running executable")?;
+    let dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
+    for d in [
+        dir.clone(),
+        dir.parent().map(Path::to_path_buf).unwrap_or_default(),
+    ] {
+        if d.join("dcm-controller").exists() {
+            return Ok(d);
+        }
+    }
+    bail!(
+        "dcm-controller not found next to {} (build the daemons first: \
+         `cargo build --release -p dcm-ingest -p dcm-controller -p dcm-bridge -p dcm-fleet`)",
+        exe.display()
+    )
+}
+
+/// The scenario file text of `s` with the robots `robots` (every key written explicitly).
+pub fn scenario_toml(s: &Scenario, name: &str, robots: &[RobotSpec]) -> String {
+    let mut t = String::new();
+    let c = &s.control;
+    t.push_str(&format!(
+        "name = {name:?}\nmethod = \"dcm\"\nsteps = {}\ndt = {:?}\nseed = {}\ntruth = \"smooth\"\n\n",
+        s.steps, s.dt, s.seed
+    ));
+    for r in robots {
+        t.push_str(&format!(
+            "[[robots]]\nstart = [{:?}, {:?}]\ngoal = [{:?}, {:?}]\n\n",
+            r.start[0], r.start[1], r.goal[0], r.goal[1]
+        ));
+    }
+    t.push_str(&format!(
+        "[task]\ngain = {:?}\nwarmup_s = {:?}\n\n",
+        s.task.gain, s.task.warmup_s
+    ));
+    t.push_str(&format!(
+        "[control]\ngamma = {:?}\nalpha = {:?}\nr_s = {:?}\nr_obs = {:?}\nfallback_range = {:?}\n\n",
+        c.gamma, c.alpha, c.r_s, c.r_obs, c.fallback_range
+    ));
+    t.push_str(&format!(
+        "[control.qp]\nmax_iter = {}\ntime_limit = {:?}\ntol = {:?}\nslack_penalty = {:?}\naccept_violation = {:?}\n\n",
+        c.qp.max_iter, c.qp.time_limit, c.qp.tol, c.qp.slack_penalty, c.qp.accept_violation
+    ));
+    t.push_str(&format!(
+        "[data]\neps = {:?}\npsi = {:?}\n",
+        s.data.eps, s.data.psi
+    ));
+    if let PriorMean::PathLoss { a_db, n, d_min } = s.data.prior {
+        t.push_str(&format!(
+            "prior = {{ kind = \"path_loss\", a_db = {a_db:?}, n = {n:?}, d_min = {d_min:?} }}\n"
+        ));
+    }
+    let g = &s.gp;
+    t.push_str(&format!(
+        "\n[gp]\nsigma_f = {:?}\nlength = {:?}\nnoise_var = {:?}\nbudget = {}\nmerge_radius = {:?}\ncount_cap = {}\n\n",
+        g.sigma_f, g.length, g.noise_var, g.budget, g.merge_radius, g.count_cap
+    ));
+    match s.barrier {
+        BarrierForm::Paper => t.push_str("[barrier]\nkind = \"paper\"\n\n"),
+        BarrierForm::Lcb { beta, margin } => t.push_str(&format!(
+            "[barrier]\nkind = \"lcb\"\nbeta = {beta:?}\nmargin = {margin:?}\n\n"
+        )),
+    }
+    t.push_str(&format!(
+        "[mccst]\nrange = {:?}\ntolerance = {:?}\n\n[obstacles]\nspacing = {:?}\n",
+        s.mccst.range, s.mccst.tolerance, s.obstacles.spacing
+    ));
+    t
+}
+
+/// `n + 1` consecutive free UDP ports on 127.0.0.1 (bridge, then robots 0..n).
+pub fn free_ports(n: usize) -> Result<u16> {
+    let mut rng = rand::rng();
+    'try_base: for _ in 0..200 {
+        let base: u16 = rng.random_range(20_000..60_000);
+        let mut held = vec![];
+        for k in 0..=n as u16 {
+            match UdpSocket::bind(("127.0.0.1", base + k)) {
+                Ok(s) => held.push(s),
+                Err(_) => continue 'try_base,
+            }
+        }
+        return Ok(base);
+    }
+    bail!("no {} consecutive free UDP ports found", n + 1)
+}
+
+/// A private site for one run.
+#[derive(Debug, Clone)]
+pub struct PrivateSite {
+    /// The run folder (site, scenario, state, logs).
+    pub dir: PathBuf,
+    /// The site file.
+    pub site: PathBuf,
+    /// The scenario file.
+    pub scenario: PathBuf,
+    /// The service prefix.
+    pub prefix: String,
+    /// The bridge's address.
+    pub bridge: SocketAddr,
+    /// Robot i's address.
+    pub robots: Vec<SocketAddr>,
+}
+
+impl PrivateSite {
+    /// Writes `dir/site.toml` and `dir/scenario.toml` for `robots` with the method parameters
+    /// of `scenario`; clears `dir/state`.
+    pub fn write(
+        dir: &Path,
+        tag: &str,
+        scenario: &Scenario,
+        robots: &[RobotSpec],
+    ) -> Result<PrivateSite> {
+        std::fs::create_dir_all(dir.join("logs"))?;
+        let dir = std::fs::canonicalize(dir)?;
+        let state = dir.join("state");
+        if state.exists() {
+            std::fs::remove_dir_all(&state)?;
+        }
+        let scen = dir.join("scenario.toml");
+        std::fs::write(&scen, scenario_toml(scenario, tag, robots))?;
+        let base = free_ports(robots.len())?;
+        let prefix = services::unique_prefix(tag);
+        let bridge: SocketAddr = format!("127.0.0.1:{base}").parse()?;
+        let addrs: Vec<SocketAddr> = (0..robots.len())
+            .map(|i| format!("127.0.0.1:{}", base + 1 + i as u16).parse())
+            .collect::<Result<_, _>>()?;
+        let world = std::fs::canonicalize(dcm_world::default_world_dir())?;
+        let mut t = format!(
+            "name = {tag:?}\nscenario = {:?}\nworld = {:?}\nstate_dir = {:?}\nipc_prefix = {prefix:?}\n\n",
+            scen.display().to_string(),
+            world.display().to_string(),
+            state.display().to_string()
+        );
+        for (i, a) in addrs.iter().enumerate() {
+            t.push_str(&format!("[[robots]]\nid = {i}\naddr = \"{a}\"\n\n"));
+        }
+        // The shipped site's timing (config/site.toml).
+        t.push_str(&format!(
+            "[bridge]\nlisten = \"{bridge}\"\ncommand_timeout_ms = 250\ncommand_validity_ms = 250\nstale_after_ms = 300\nrate_hz = 50.0\n\n\
+             [controller]\nrate_hz = 20.0\ndeadline_ms = 40.0\nmax_state_age_ms = 200\ncommand_validity_ms = 250\n\n\
+             [ingest]\npublish_hz = 2.0\nmax_pairing_gap_ms = 100\npose_history = 256\n"
+        ));
+        let site = dir.join("site.toml");
+        std::fs::write(&site, t)?;
+        dcm_config::Site::load(&site)
+            .with_context(|| format!("the generated site {} is invalid", site.display()))?;
+        Ok(PrivateSite {
+            dir,
+            site,
+            scenario: scen,
+            prefix,
+            bridge,
+            robots: addrs,
+        })
+    }
+}
+
+/// A started daemon.
+pub struct Proc {
+    /// Binary name.
+    pub name: &'static str,
+    /// The child.
+    pub child: Child,
+}
+
+impl Proc {
+    /// Its pid.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+}
+
+/// Starts `name` from [`bin_dir`] with `args`; stdout and stderr go to `logs/<name>.log`.
+pub fn spawn(name: &'static str, args: &[String], logs: &Path) -> Result<Proc> {
+    let path = bin_dir()?.join(name);
+    let log = std::fs::File::create(logs.join(format!("{name}.log")))?;
+    let child = Command::new(&path)
+        .args(args)
+        .stdout(Stdio::from(log.try_clone()?))
+        .stderr(Stdio::from(log))
+        .spawn()
+        .with_context(|| format!("starting {}", path.display()))?;
+    Ok(Proc { name, child })
+}
+
+/// The three base-station daemons of `site` (ingest, controller, bridge).
+pub fn spawn_base(site: &PrivateSite) -> Result<Vec<Proc>> {
+    let args = vec!["--site".to_string(), site.site.display().to_string()];
+    let logs = site.dir.join("logs");
+    Ok(vec![
+        spawn("dcm-ingest", &args, &logs)?,
+        spawn("dcm-controller", &args, &logs)?,
+        spawn("dcm-bridge", &args, &logs)?,
+    ])
+}
+
+/// The simulated fleet for `site` (the arguments `dcm-stack run` uses).
+pub fn spawn_fleet(site: &PrivateSite) -> Result<Proc> {
+    let first = site.robots.first().context("no robots")?;
+    let world = std::fs::canonicalize(dcm_world::default_world_dir())?;
+    let args: Vec<String> = vec![
+        "--base".into(),
+        site.bridge.to_string(),
+        "--scenario".into(),
+        site.scenario.display().to_string(),
+        "--world".into(),
+        world.display().to_string(),
+        "--bind-ip".into(),
+        first.ip().to_string(),
+        "--base-port".into(),
+        first.port().to_string(),
+        "--timeout-ms".into(),
+        "250".into(),
+    ];
+    spawn("dcm-fleet", &args, &site.dir.join("logs"))
+}
+
+/// Sends SIGTERM and waits up to `timeout`; kills after that. Returns the exit code.
+pub fn terminate(p: &mut Proc, timeout: Duration) -> i32 {
+    if let Ok(Some(st)) = p.child.try_wait() {
+        return st.code().unwrap_or(-1);
+    }
+    let pid = p.child.id() as libc::pid_t;
+    // SAFETY: kill(2) on our own child.
+    unsafe {
+        libc::kill(pid, libc::SIGTERM);
+    }
+    let t0 = Instant::now();
+    loop {
+        if let Ok(Some(st)) = p.child.try_wait() {
+            return st.code().unwrap_or(-1);
+        }
+        if t0.elapsed() > timeout {
+            let _ = p.child.kill();
+            let _ = p.child.wait();
+            return -9;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Stops the processes in the stack's safe order (controller, bridge, ingest, fleet).
+pub fn stop_all(procs: &mut [Proc]) -> Vec<(&'static str, i32)> {
+    let mut codes = vec![];
+    for name in ["dcm-controller", "dcm-bridge", "dcm-ingest", "dcm-fleet"] {
+        if let Some(p) = procs.iter_mut().find(|p| p.name == name) {
+            codes.push((name, terminate(p, Duration::from_secs(10))));
+        }
+    }
+    codes
+}
+
+/// Memory of a process from /proc/<pid>/status (kB): VmRSS, RssAnon, RssShmem.
+pub fn rss_kb(pid: u32) -> Option<(u64, u64, u64)> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let get = |k: &str| {
+        s.lines()
+            .find(|l| l.starts_with(k))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse::<u64>().ok())
+    };
+    Some((
+        get("VmRSS:")?,
+        get("RssAnon:")?,
+        get("RssShmem:").unwrap_or(0),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scenario_text_parses_back_to_the_same_parameters() {
+        let path = crate::scene::config_dir().join("paper-5.toml");
+        let s = Scenario::load(&path).unwrap();
+        let text = scenario_toml(&s, "copy", &s.robots);
+        let t = Scenario::parse("copy.toml", &text).unwrap();
+        assert_eq!(t.robots, s.robots);
+        assert_eq!(t.control, s.control);
+        assert_eq!(t.gp, s.gp);
+        assert_eq!(t.barrier, s.barrier);
+        assert_eq!(t.data, s.data);
+        assert_eq!(t.task, s.task);
+        assert_eq!(t.mccst, s.mccst);
+        assert_eq!(t.obstacles, s.obstacles);
+    }
+}

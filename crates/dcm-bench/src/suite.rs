@@ -1,0 +1,521 @@
+//! The suites as the `dcm-bench` binary and `cargo bench` run them: each measures, prints one
+//! line per result and writes its CSV table into the results folder.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Result;
+
+use crate::ctrl::{self, CellBudget};
+use crate::e2e;
+use crate::ingest::{self, IngestBudget};
+use crate::ipc;
+use crate::machine::{self, MachineInfo};
+use crate::qpbench;
+use crate::scene::{self, Env};
+use crate::stats::Summary;
+use crate::table::{Table, summary_cols, summary_vals};
+
+/// Where and how much.
+#[derive(Debug, Clone)]
+pub struct Opts {
+    /// Results folder.
+    pub out: PathBuf,
+    /// The quick suite (`cargo bench`): fewer cells and samples.
+    pub quick: bool,
+}
+
+impl Opts {
+    /// `<out>/<name>`.
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.out.join(name)
+    }
+}
+
+fn ms(v: f64) -> String {
+    format!("{:.3}", v * 1e-3)
+}
+
+fn cols(base: &[&str], summaries: &[&str]) -> Vec<String> {
+    let mut v: Vec<String> = base.iter().map(|s| (*s).to_string()).collect();
+    for s in summaries {
+        v.extend(summary_cols(s));
+    }
+    v
+}
+
+fn ms_vals(s: &Summary) -> Vec<String> {
+    summary_vals(&s.scaled(1e-3), 3)
+}
+
+/// Writes `machine.txt` (CPU, cores, load now).
+pub fn write_machine(opts: &Opts) -> Result<MachineInfo> {
+    let m = MachineInfo::read();
+    std::fs::create_dir_all(&opts.out)?;
+    std::fs::write(
+        opts.path("machine.txt"),
+        format!(
+            "{}\nload average at start: {:.2}\n",
+            m.line(),
+            machine::loadavg()
+        ),
+    )?;
+    Ok(m)
+}
+
+fn base_row(r: &ctrl::CellResult) -> Vec<String> {
+    let mut row = vec![
+        r.n.to_string(),
+        r.q.to_string(),
+        r.placement.replace(' ', "_"),
+        r.queries.to_string(),
+        format!("{:.2}", r.others),
+        r.outcomes[0].to_string(),
+        r.outcomes[1].to_string(),
+        r.outcomes[2].to_string(),
+        format!("{:.1}", r.rows[0]),
+        format!("{:.1}", r.rows[1]),
+        format!("{:.1}", r.rows[2]),
+    ];
+    for s in [&r.total, &r.total_cpu, &r.links, &r.tree, &r.qp, &r.other] {
+        row.extend(ms_vals(s));
+    }
+    row
+}
+
+/// Benchmark 1: the controller step (current `StepPlanner` through `Tick::run`) and the
+/// two variants of the recommended change (`dense`: the same planner with the Level-3 exact
+/// evaluation; `proposal`: exact only for the tree), on the same teams and GPs. Writes
+/// `step.csv`, `dense.csv` and `proposal.csv`.
+pub fn step(
+    env: &Env,
+    opts: &Opts,
+    sizes: &[usize],
+    gp_sizes: &[usize],
+    proposal: bool,
+) -> Result<(Table, Table, Table)> {
+    let budget = if opts.quick {
+        CellBudget::QUICK
+    } else {
+        CellBudget::FULL
+    };
+    machine::pin_to_cpu(1);
+    let header = cols(
+        &[
+            "n",
+            "q",
+            "placement",
+            "queries",
+            "others_cpus",
+            "solved",
+            "recovered",
+            "stopped",
+            "rows_collision",
+            "rows_obstacle",
+            "rows_connectivity",
+        ],
+        &[
+            "total_ms", "cpu_ms", "links_ms", "tree_ms", "qp_ms", "other_ms",
+        ],
+    );
+    let hdr: Vec<&str> = header.iter().map(String::as_str).collect();
+    let mut base = Table::new(&hdr);
+    let pheader = cols(
+        &[
+            "n",
+            "q",
+            "others_cpus",
+            "load_ms",
+            "candidates",
+            "exact_links",
+            "rounds",
+            "corrected",
+            "prechecked",
+            "solved",
+            "recovered",
+            "stopped",
+        ],
+        &[
+            "total_ms",
+            "cpu_ms",
+            "weights_ms",
+            "exact_ms",
+            "tree_ms",
+            "qp_ms",
+        ],
+    );
+    let phdr: Vec<&str> = pheader.iter().map(String::as_str).collect();
+    let mut prop = Table::new(&phdr);
+    let mut dense = Table::new(&hdr);
+    for &n in sizes {
+        let team = scene::team(env, n, 1000 * n as u64 + 7);
+        for &q in gp_sizes {
+            let (mut gp, _) = scene::filled_gp(env, &team, q, 17 + q as u64)?;
+            let packed = ctrl::Packed::of(&mut gp);
+            drop(gp);
+            machine::wait_for_quiet(
+                0.3,
+                std::time::Duration::from_secs(if opts.quick { 0 } else { 10 }),
+            );
+            let r = ctrl::run_cell(env, &team, &packed, budget, 5 + n as u64);
+            println!(
+                "step  N={n:3} Q={q:4} ({}): total p50 {:8.3} p99 {:8.3} max {:8.3} ms (cpu p99 {:8.3}) | links {:8.3} tree {:6.3} qp {:7.3} other {:6.3} ms p50 | {} ticks, others {:.2} CPUs",
+                r.placement,
+                r.total.p50 * 1e-3,
+                r.total.p99 * 1e-3,
+                r.total.max * 1e-3,
+                r.total_cpu.p99 * 1e-3,
+                r.links.p50 * 1e-3,
+                r.tree.p50 * 1e-3,
+                r.qp.p50 * 1e-3,
+                r.other.p50 * 1e-3,
+                r.total.n,
+                r.others
+            );
+            let row = base_row(&r);
+            base.push(row);
+            if proposal {
+                let r = ctrl::run_cell_dense(env, &team, &packed, budget, 5 + n as u64);
+                println!(
+                    "dense N={n:3} Q={q:4}: total p50 {:8.3} p99 {:8.3} max {:8.3} ms (cpu p99 {:8.3}) | links {:8.3} tree {:6.3} qp {:7.3} ms p50",
+                    r.total.p50 * 1e-3,
+                    r.total.p99 * 1e-3,
+                    r.total.max * 1e-3,
+                    r.total_cpu.p99 * 1e-3,
+                    r.links.p50 * 1e-3,
+                    r.tree.p50 * 1e-3,
+                    r.qp.p50 * 1e-3,
+                );
+                dense.push(base_row(&r));
+                let p = ctrl::run_cell_proposal(env, &team, &packed, budget, 5 + n as u64);
+                println!(
+                    "prop  N={n:3} Q={q:4}: total p50 {:8.3} p99 {:8.3} max {:8.3} ms (cpu p99 {:8.3}) | weights {:7.3} exact {:7.3} tree {:6.3} qp {:7.3} ms p50 | {:.0} candidates, {:.1} exact links, {:.2} rounds",
+                    p.total.p50 * 1e-3,
+                    p.total.p99 * 1e-3,
+                    p.total.max * 1e-3,
+                    p.total_cpu.p99 * 1e-3,
+                    p.weights.p50 * 1e-3,
+                    p.exact.p50 * 1e-3,
+                    p.tree.p50 * 1e-3,
+                    p.qp.p50 * 1e-3,
+                    p.candidates,
+                    p.exact_links,
+                    p.rounds
+                );
+                let mut row = vec![
+                    n.to_string(),
+                    q.to_string(),
+                    format!("{:.2}", p.others),
+                    ms(p.load_us),
+                    format!("{:.1}", p.candidates),
+                    format!("{:.1}", p.exact_links),
+                    format!("{:.2}", p.rounds),
+                    format!("{:.2}", p.corrected),
+                    p.prechecked.to_string(),
+                    p.outcomes[0].to_string(),
+                    p.outcomes[1].to_string(),
+                    p.outcomes[2].to_string(),
+                ];
+                for s in [&p.total, &p.total_cpu, &p.weights, &p.exact, &p.tree, &p.qp] {
+                    row.extend(ms_vals(s));
+                }
+                prop.push(row);
+            }
+            // Partial results survive an interrupted run.
+            base.write_csv(&opts.path("step.csv"))?;
+            if proposal {
+                prop.write_csv(&opts.path("proposal.csv"))?;
+                dense.write_csv(&opts.path("dense.csv"))?;
+            }
+        }
+    }
+    Ok((base, dense, prop))
+}
+
+/// How the prototype's trees and controls compare with the exact planner's (not a timing).
+/// Writes `quality.csv`.
+pub fn quality(env: &Env, opts: &Opts) -> Result<Table> {
+    let cells: &[(usize, usize, usize)] = if opts.quick {
+        &[(20, 250, 10)]
+    } else {
+        &[(10, 1000, 60), (20, 1000, 60), (50, 1000, 30)]
+    };
+    let mut t = Table::new(&[
+        "n",
+        "q",
+        "ticks",
+        "same_tree",
+        "edge_overlap",
+        "uncertified_exact",
+        "uncertified_proposal",
+        "du_max",
+        "du_p50",
+    ]);
+    for &(n, q, ticks) in cells {
+        let team = scene::team(env, n, 1000 * n as u64 + 7);
+        let (mut gp, _) = scene::filled_gp(env, &team, q, 17 + q as u64)?;
+        let packed = ctrl::Packed::of(&mut gp);
+        let r = ctrl::quality(env, &team, &packed, ticks, 5 + n as u64);
+        println!(
+            "tree  N={n:3} Q={q:4}: same tree {}/{} ticks, edge overlap {:.1}%, uncertified tree links per tick: exact {:.2}, prototype {:.2}, |du| median {:.4} max {:.4} m/s",
+            r.same_tree,
+            r.ticks,
+            100.0 * r.edge_overlap,
+            r.uncertified.0,
+            r.uncertified.1,
+            r.du.1,
+            r.du.0
+        );
+        t.push(vec![
+            n.to_string(),
+            q.to_string(),
+            r.ticks.to_string(),
+            r.same_tree.to_string(),
+            format!("{:.3}", r.edge_overlap),
+            format!("{:.2}", r.uncertified.0),
+            format!("{:.2}", r.uncertified.1),
+            format!("{:.4}", r.du.0),
+            format!("{:.4}", r.du.1),
+        ]);
+        t.write_csv(&opts.path("quality.csv"))?;
+    }
+    Ok(t)
+}
+
+/// Benchmark 2: GP ingest and snapshot publishing. Writes `ingest.csv`.
+pub fn ingest(env: &Env, opts: &Opts, gp_sizes: &[usize]) -> Result<Table> {
+    let budget = if opts.quick {
+        IngestBudget::QUICK
+    } else {
+        IngestBudget::FULL
+    };
+    machine::pin_to_cpu(1);
+    let header = cols(
+        &["q", "speedup"],
+        &[
+            "append_evict_ms",
+            "merge_ms",
+            "refresh_ms",
+            "refactor_ms",
+            "publish_ms",
+            "check_ms",
+            "unpack_ms",
+        ],
+    );
+    let hdr: Vec<&str> = header.iter().map(String::as_str).collect();
+    let mut t = Table::new(&hdr);
+    let none = Summary {
+        p50: f64::NAN,
+        p99: f64::NAN,
+        p999: f64::NAN,
+        max: f64::NAN,
+        mean: f64::NAN,
+        n: 0,
+    };
+    ingest::run(env, gp_sizes, budget, |r| {
+        let speedup = r.refactor.p50 / r.append_evict.p50;
+        println!(
+            "ingest Q={:4}: append+evict p50 {:.3} p99 {:.3} ms | merge p50 {:.3} ms | refresh p50 {:.3} ms | refactorise p50 {:.1} ms ({:.0}x) | publish p50 {:.3} p99 {:.3} ms | check {:.3} unpack {:.3} ms",
+            r.q,
+            r.append_evict.p50 * 1e-3,
+            r.append_evict.p99 * 1e-3,
+            r.merge.p50 * 1e-3,
+            r.refresh.p50 * 1e-3,
+            r.refactor.p50 * 1e-3,
+            speedup,
+            r.publish.map_or(f64::NAN, |s| s.p50 * 1e-3),
+            r.publish.map_or(f64::NAN, |s| s.p99 * 1e-3),
+            r.check.map_or(f64::NAN, |s| s.p50 * 1e-3),
+            r.unpack.map_or(f64::NAN, |s| s.p50 * 1e-3),
+        );
+        let mut row = vec![r.q.to_string(), format!("{speedup:.1}")];
+        for s in [
+            &r.append_evict,
+            &r.merge,
+            &r.refresh,
+            &r.refactor,
+            r.publish.as_ref().unwrap_or(&none),
+            r.check.as_ref().unwrap_or(&none),
+            r.unpack.as_ref().unwrap_or(&none),
+        ] {
+            row.extend(ms_vals(s));
+        }
+        t.push(row);
+    })?;
+    t.write_csv(&opts.path("ingest.csv"))?;
+    Ok(t)
+}
+
+/// Benchmark 3: the QP alone. Writes `qp.csv`.
+pub fn qp(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
+    let ticks = if opts.quick { 40 } else { 300 };
+    machine::pin_to_cpu(1);
+    let header = cols(
+        &[
+            "n",
+            "vars",
+            "rows_collision",
+            "rows_obstacle",
+            "rows_connectivity",
+            "solved",
+            "recovered",
+            "infeasible",
+            "timeout",
+            "numerical",
+        ],
+        &["solve_ms", "relaxed_ms", "hard_ms"],
+    );
+    let hdr: Vec<&str> = header.iter().map(String::as_str).collect();
+    let mut t = Table::new(&hdr);
+    qpbench::run(env, sizes, 1000, ticks, |r| {
+        println!(
+            "qp    N={:3}: solve p50 {:.3} p99 {:.3} max {:.3} ms | relaxed p50 {:.3} p99 {:.3} ms | hard (feasible) p50 {:.3} ms | rows {:.0}/{:.0}/{:.0} | outcomes {:?}",
+            r.n,
+            r.solve.p50 * 1e-3,
+            r.solve.p99 * 1e-3,
+            r.solve.max * 1e-3,
+            r.relaxed.p50 * 1e-3,
+            r.relaxed.p99 * 1e-3,
+            r.hard_feasible.p50 * 1e-3,
+            r.rows[0],
+            r.rows[1],
+            r.rows[2],
+            r.outcomes
+        );
+        let mut row = vec![
+            r.n.to_string(),
+            r.vars.to_string(),
+            format!("{:.1}", r.rows[0]),
+            format!("{:.1}", r.rows[1]),
+            format!("{:.1}", r.rows[2]),
+        ];
+        row.extend(r.outcomes.iter().map(|v| v.to_string()));
+        for s in [&r.solve, &r.relaxed, &r.hard_feasible] {
+            row.extend(ms_vals(s));
+        }
+        t.push(row);
+    })?;
+    t.write_csv(&opts.path("qp.csv"))?;
+    Ok(t)
+}
+
+/// Benchmark 4: IPC. Writes `ipc.csv` (microseconds), or `ipc-rt.csv` with `realtime`
+/// (both processes under SCHED_FIFO).
+pub fn ipc(opts: &Opts, realtime: bool) -> Result<Table> {
+    let (samples, rounds) = if opts.quick { (2000, 2) } else { (20_000, 4) };
+    if realtime && !machine::set_realtime(10) {
+        anyhow::bail!("SCHED_FIFO refused (needs CAP_SYS_NICE)");
+    }
+    let header = cols(
+        &["mode", "lost", "others_cpus"],
+        &["hop_us", "hop_back_us", "rtt_us"],
+    );
+    let hdr: Vec<&str> = header.iter().map(String::as_str).collect();
+    let mut t = Table::new(&hdr);
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let a = machine::CpuSnapshot::now();
+    let results = ipc::run(samples, rounds, |_| {})?;
+    // Both processes spin in two of the modes: "others" here is what the rest of the machine
+    // did meanwhile (the peer counts as other).
+    let others = a.others_since(&machine::CpuSnapshot::now(), cores);
+    for r in &results {
+        println!(
+            "ipc   {:24}: hop p50 {:7.1} p99 {:7.1} p99.9 {:7.1} max {:8.1} us | round trip p50 {:7.1} p99 {:7.1} p99.9 {:7.1} max {:8.1} us | lost {}",
+            r.mode.name(),
+            r.hop.p50,
+            r.hop.p99,
+            r.hop.p999,
+            r.hop.max,
+            r.round_trip.p50,
+            r.round_trip.p99,
+            r.round_trip.p999,
+            r.round_trip.max,
+            r.lost
+        );
+        let mut row = vec![
+            r.mode.name().replace(',', ";"),
+            r.lost.to_string(),
+            format!("{others:.2}"),
+        ];
+        for s in [&r.hop, &r.hop_back, &r.round_trip] {
+            row.extend(summary_vals(s, 1));
+        }
+        t.push(row);
+    }
+    t.write_csv(&opts.path(if realtime { "ipc-rt.csv" } else { "ipc.csv" }))?;
+    Ok(t)
+}
+
+/// Benchmark 5: end to end, N = 5 (the shipped scenario) and N = 20 (a random team). Writes
+/// `e2e.csv` (milliseconds).
+pub fn e2e(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
+    let flips = if opts.quick { 40 } else { 300 };
+    let header = cols(
+        &["n", "usable", "missed", "step_p50_ms", "step_max_ms"],
+        &["total_ms", "bridge_in_ms", "controller_ms", "bridge_out_ms"],
+    );
+    let hdr: Vec<&str> = header.iter().map(String::as_str).collect();
+    let mut t = Table::new(&hdr);
+    for &n in sizes {
+        let robots = if n == 5 {
+            env.scenario.robots.clone()
+        } else {
+            scene::team(env, n, 1000 * n as u64 + 7).specs()
+        };
+        let dir = opts.path(&format!("e2e-run-{n}"));
+        let r = e2e::run_team(env, &robots, flips, &dir)?;
+        println!(
+            "e2e   N={:3}: telemetry in -> command out p50 {:.1} p99 {:.1} max {:.1} ms | bridge in {:.1}, controller {:.1}, bridge out {:.1} ms p50 | {} usable robots, {} missed, step p50 {:.2} max {:.2} ms",
+            n,
+            r.total.p50,
+            r.total.p99,
+            r.total.max,
+            r.bridge_in.p50,
+            r.controller.p50,
+            r.bridge_out.p50,
+            r.usable,
+            r.missed,
+            r.step_ms.0,
+            r.step_ms.1
+        );
+        let mut row = vec![
+            n.to_string(),
+            r.usable.to_string(),
+            r.missed.to_string(),
+            format!("{:.3}", r.step_ms.0),
+            format!("{:.3}", r.step_ms.1),
+        ];
+        for s in [&r.total, &r.bridge_in, &r.controller, &r.bridge_out] {
+            row.extend(summary_vals(s, 3));
+        }
+        t.push(row);
+        t.write_csv(&opts.path("e2e.csv"))?;
+    }
+    Ok(t)
+}
+
+/// Benchmark 6: the soak; writes `soak.csv` as it goes.
+pub fn soak(env: &Env, out: &Path, minutes: usize, retask_s: f64) -> Result<()> {
+    let p = crate::soak::SoakParams {
+        minutes,
+        retask_s,
+        out: out.to_path_buf(),
+    };
+    crate::soak::run(env, &p, |m| {
+        println!(
+            "soak  min {:3}: {:5} ticks, step p50 {:6.2} p99 {:6.2} max {:6.2} ms, {} stopped, {} deadline misses, GP {:4} points, RSS MB ingest {:.1} controller {:.1} bridge {:.1} fleet {:.1}",
+            m.minute,
+            m.ticks,
+            m.step.p50 * 1e-3,
+            m.step.p99 * 1e-3,
+            m.step.max * 1e-3,
+            m.stopped,
+            m.deadline_misses,
+            m.gp_size,
+            m.rss_kb[0] as f64 / 1024.0,
+            m.rss_kb[1] as f64 / 1024.0,
+            m.rss_kb[2] as f64 / 1024.0,
+            m.rss_kb[3] as f64 / 1024.0,
+        );
+    })?;
+    Ok(())
+}

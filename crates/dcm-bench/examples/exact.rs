@@ -1,3 +1,6 @@
+//! Throughput of the exact posterior: the dense (faer, column-major) evaluation of the
+//! recommended change against the packed view the controller uses now, for a few (N, Q, m).
+//! `cargo run --release -p dcm-bench --example exact`
 use dcm_bench::{ctrl, proposal::DenseGp, scene};
 use dcm_core::gp::{GpInput, Posterior};
 use std::time::Instant;

@@ -1,4 +1,5 @@
-//! How sparse k* is for the links of a realistic team: points with k_i > tau sigma_f^2.
+//! How many active points have a non-negligible kernel value at realistic links (is k* sparse
+//! enough to exploit?). `cargo run --release -p dcm-bench --example support`
 use dcm_bench::scene::{self, Env};
 fn main() -> anyhow::Result<()> {
     let env = Env::load()?;

@@ -371,7 +371,6 @@ pub fn peer_main(args: &[String]) -> Result<()> {
         let mut out = node.outbox_on::<WheelCommands>("ipc/commands", &Qos::COMMANDS, notify)?;
         writeln!(stdout.lock(), "READY 0")?;
         stdout.lock().flush()?;
-        let idle_limit = Instant::now();
         let mut last = Instant::now();
         loop {
             let got = if mode.spins() {
@@ -380,9 +379,7 @@ pub fn peer_main(args: &[String]) -> Result<()> {
                 inbox.wait_and_poll(Duration::from_millis(200))?
             };
             if !got {
-                if last.elapsed() > Duration::from_secs(20)
-                    && idle_limit.elapsed() > Duration::from_secs(20)
-                {
+                if last.elapsed() > Duration::from_secs(20) {
                     bail!("peer: no message for 20 s");
                 }
                 continue;
@@ -418,9 +415,11 @@ pub fn peer_main(args: &[String]) -> Result<()> {
         stdout.lock().flush()?;
         let mut buf = vec![0u8; 65536];
         let mut reply = vec![0u8; COMMAND_BYTES];
+        let mut last = Instant::now();
         loop {
             match sock.recv_from(&mut buf) {
                 Ok((len, src)) if len >= 17 => {
+                    last = Instant::now();
                     let now = monotonic_ns();
                     let (seq, stamp, stop) = get_stamp(&buf);
                     if stop != 0 {
@@ -431,7 +430,14 @@ pub fn peer_main(args: &[String]) -> Result<()> {
                     sock.send_to(&reply, src)?;
                 }
                 Ok(_) => {}
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+                Err(e)
+                    if e.kind() == std::io::ErrorKind::WouldBlock
+                        || e.kind() == std::io::ErrorKind::TimedOut =>
+                {
+                    if last.elapsed() > Duration::from_secs(20) {
+                        bail!("peer: no message for 20 s");
+                    }
+                }
                 Err(e) => return Err(anyhow!("peer: recv: {e}")),
             }
         }

@@ -70,6 +70,18 @@ pub struct Panel {
     pub hlines: Vec<(f64, String)>,
 }
 
+/// A short axis label: integers above 10, one decimal above 1, else two significant digits.
+fn compact(v: f64) -> String {
+    let a = v.abs();
+    if a >= 10.0 || a == 0.0 {
+        format!("{v:.0}")
+    } else if a >= 1.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.2}")
+    }
+}
+
 fn range(v: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for x in v.filter(|x| x.is_finite() && (!log || *x > 0.0)) {
@@ -110,8 +122,13 @@ where
     macro_rules! body {
         ($chart:expr) => {{
             let mut chart = $chart;
+            let fmt = |v: &f64| compact(*v);
             chart
                 .configure_mesh()
+                .x_labels(if p.x_log { 6 } else { 10 })
+                .y_labels(8)
+                .x_label_formatter(&fmt)
+                .y_label_formatter(&fmt)
                 .x_desc(p.x_desc.as_str())
                 .y_desc(p.y_desc.as_str())
                 .light_line_style(RGBColor(235, 235, 235))

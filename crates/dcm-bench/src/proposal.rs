@@ -350,6 +350,11 @@ pub struct ProposalParams {
     /// A link's local subset is searched again when its ends moved this far (m, in R^4)
     /// since the last search, or when a new snapshot arrived.
     pub refresh_dist: f64,
+    /// The local GP's standard deviation is scaled by this in the approximate classes and
+    /// weights (< 1: optimistic). The tree's exact verification corrects approximate
+    /// "certified" classes that are wrong, but never sees an edge wrongly classed
+    /// "uncertified" (the MST avoids it), so the approximation should err optimistic.
+    pub optimism: f64,
 }
 
 impl Default for ProposalParams {
@@ -360,6 +365,7 @@ impl Default for ProposalParams {
             local_radius: 1.0,
             max_rounds: 4,
             refresh_dist: 0.03,
+            optimism: 1.0,
         }
     }
 }
@@ -530,7 +536,12 @@ impl ProposalPlanner {
                     });
                 }
                 let sub = slot.expect("set above");
-                let post = gp.local(&xs, &sub.idx[..sub.len]);
+                let mut post = gp.local(&xs, &sub.idx[..sub.len]);
+                let k2 = self.params.optimism * self.params.optimism;
+                post.var *= k2;
+                for d in post.dvar.iter_mut() {
+                    *d *= k2;
+                }
                 e[k] = barrier_eval(form, &prior, &q, &post);
             }
             self.local_h.push(e);

@@ -108,7 +108,11 @@ pub fn render(dir: &Path) -> Result<String> {
     for (n, q, lim) in [(20usize, 1000usize, 5.0f64), (100, 2000, 50.0)] {
         for (name, t) in [
             ("current `StepPlanner`", &step),
-            ("prototype of the recommended change", &prop),
+            (
+                "change 1 alone: Level-3 exact evaluation, same planner",
+                &dense,
+            ),
+            ("changes 1 + 2: exact only for the tree (prototype)", &prop),
         ] {
             if let Some(t) = t
                 && let Some(r) = find(t, n, q)
@@ -468,10 +472,16 @@ pub fn render(dir: &Path) -> Result<String> {
     if let Some(t) = &e2e {
         writeln!(
             md,
-            "The three daemons on a private site; this process plays the robots on their UDP \
-             sockets. A robot turns its reported heading by +-0.3 rad, which flips the sign of its \
-             commanded turn; latency = first Command packet with the new sign - Telemetry sent \
-             (includes two loopback hops). Breakdown from the same run's IPC stamps. Milliseconds.\n"
+            "The three daemons (shipped site timing: bridge 50 Hz, controller 20 Hz, deadline \
+             40 ms) on a private site; this process plays the robots on their UDP sockets. The \
+             robots' control points stand still (so the model holds one point per directed link, \
+             Q = N (N - 1)); one robot at a time turns its reported heading to +-0.7 rad about the \
+             velocity the controller commands it, which flips the sign of its commanded turn; \
+             latency = first Command packet with the new sign - the Telemetry that carried the new \
+             heading (two loopback hops included). Breakdown from the same run's IPC stamps: \
+             *bridge in* until the bridge published the state, *controller* until the controller \
+             published the answer (waiting for its next tick + the step), *bridge out* until the \
+             packet arrived. Milliseconds.\n"
         )?;
         writeln!(
             md,

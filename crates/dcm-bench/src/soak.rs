@@ -99,6 +99,10 @@ impl SoakMinute {
         {
             r.push_str(&format!(",{v}"));
         }
+        r.push_str(&format!(
+            ",{:.2},{:.2},{}",
+            self.others_cpus, self.stack_cpus, self.controller_preemptions
+        ));
         r
     }
 
@@ -349,5 +353,8 @@ mod tests {
         assert_eq!(p.csv_row(), m.csv_row());
         assert_eq!(p.rss_kb, m.rss_kb);
         assert_eq!(p.shmem_kb, m.shmem_kb);
+        assert_eq!(p.others_cpus, 0.5);
+        assert_eq!(p.stack_cpus, 1.25);
+        assert_eq!(p.controller_preemptions, 17);
     }
 }

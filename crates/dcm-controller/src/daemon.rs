@@ -51,8 +51,11 @@ pub struct LoopTimes {
     pub core_us: u32,
     /// Publishing.
     pub publish_us: u32,
-    /// Everything.
+    /// Everything up to the published commands.
     pub total_us: u32,
+    /// Copying a new model snapshot into the evaluation layout after publishing (0 when
+    /// none arrived).
+    pub prepare_us: u32,
 }
 
 fn us_between(a: Instant, b: Instant) -> u32 {
@@ -252,9 +255,15 @@ impl Controller {
             core_us: us_between(polled, computed),
             publish_us: us_between(computed, published),
             total_us: us_between(started, published),
+            prepare_us: 0,
         };
         self.ring.push(self.times.total_us);
         self.report();
+        // A new snapshot is copied into the evaluation layout now, after the commands left.
+        let t = Instant::now();
+        if self.tick.prepare(self.models.view()) {
+            self.times.prepare_us = us_between(t, Instant::now());
+        }
         &self.out
     }
 

@@ -117,7 +117,8 @@ pub struct ControllerSetup {
     pub drive: DriveParams,
     /// Clocks.
     pub timing: Timing,
-    /// Largest GP the scratch is sized for (the snapshot's capacity).
+    /// Largest GP the evaluation layout is sized for: the scenario's GP budget (at most the
+    /// snapshot's capacity). Larger snapshots are rejected.
     pub max_gp_points: usize,
 }
 
@@ -284,7 +285,8 @@ impl ControllerSetup {
                 reading_max_age_ns: READING_MAX_AGE_MS * 1_000_000,
                 reading_future_ns: READING_FUTURE_TOLERANCE_MS * 1_000_000,
             },
-            max_gp_points: MAX_GP_POINTS,
+            // The ingest process holds at most `budget` points (same scenario).
+            max_gp_points: s.gp.budget.clamp(1, MAX_GP_POINTS),
         })
     }
 

@@ -17,7 +17,8 @@
 use std::time::Instant;
 
 use dcm_core::Vec2;
-use dcm_core::gp_view::{PackedGp, PackedGpLinkModel};
+use dcm_core::gp_dense::DenseGpLinkModel;
+use dcm_core::gp_view::PackedGp;
 use dcm_core::link::DiscLinkModel;
 use dcm_core::qp::QpOutcome;
 use dcm_core::step::{ControlParams, StageTimes, StepPlanner, StepReport, goal_seeking};
@@ -116,6 +117,8 @@ pub struct TickCounters {
     pub prior_only: u64,
     /// Commands clipped to the wheel-speed limit.
     pub saturated: u64,
+    /// Snapshots the evaluation layout could not take (the last good one stayed).
+    pub model_load_errors: u64,
 }
 
 /// What one tick produced. Every vector has one entry per robot (team order) and is reused.
@@ -240,7 +243,9 @@ pub struct Tick {
     timing: Timing,
     obstacles: Vec<Vec2>,
     planner: StepPlanner,
-    gp: PackedGpLinkModel,
+    gp: DenseGpLinkModel,
+    /// Identity (seq, stamp) of the snapshot in `gp`; `None`: the prior-only model.
+    loaded: Option<Option<(u64, u64)>>,
     disc: DiscLinkModel,
     poses: Vec<Pose>,
     measured: Vec<bool>,
@@ -269,8 +274,9 @@ impl Tick {
             timing: setup.timing,
             obstacles: setup.obstacles.clone(),
             planner: StepPlanner::new(n),
-            gp: PackedGpLinkModel::new(setup.prior.form, setup.max_gp_points, setup.link_chunk())
+            gp: DenseGpLinkModel::new(setup.prior.form, setup.max_gp_points, setup.link_chunk())
                 .with_prior(setup.prior.mean, setup.eps),
+            loaded: None,
             disc: DiscLinkModel { range },
             poses: vec![Pose::default(); n],
             measured: vec![false; n * n],
@@ -296,6 +302,49 @@ impl Tick {
     /// The planner's report of the last step that ran.
     pub fn report(&self) -> &StepReport {
         &self.report
+    }
+
+    /// Brings the evaluation layout up to date with `model` (a new snapshot: an O(Q^2) copy,
+    /// see [`dcm_core::gp_dense`]; the same one: nothing). The daemon calls it after the
+    /// commands are published, in the slack of the period, so a new snapshot does not
+    /// lengthen the tick that first uses it; [`Tick::run`] calls it too and then finds the
+    /// copy done. No snapshot yet: the prior-only model (mu = 0, sigma^2 = sigma_f^2).
+    /// Returns true when it copied.
+    pub fn prepare(&mut self, model: Option<ModelRef<'_>>) -> bool {
+        if !matches!(self.method, Method::Dcm) {
+            return false;
+        }
+        let id = model.map(|m| (m.seq, m.stamp_ns));
+        if self.loaded == Some(id) {
+            return false;
+        }
+        let (gp, form) = match model {
+            Some(m) => (m.gp, m.form),
+            None => (
+                PackedGp {
+                    x: &[],
+                    alpha: &[],
+                    chol: &[],
+                    sigma_f: self.prior.sigma_f,
+                    length: self.prior.length,
+                },
+                self.prior.form,
+            ),
+        };
+        match self.gp.gp.load(&gp) {
+            Ok(()) => {
+                self.gp.form = form;
+                self.loaded = Some(id);
+                true
+            }
+            Err(_) => {
+                // The slot checked the snapshot against the same capacity; keep the last
+                // layout and count it.
+                self.counters.model_load_errors += 1;
+                self.loaded = Some(id);
+                false
+            }
+        }
     }
 
     /// The measured graph of the last tick that got past the state check.
@@ -398,26 +447,12 @@ impl Tick {
         // 4. The step.
         match self.method {
             Method::Dcm => {
-                let (gp, form) = match input.model {
-                    Some(m) => (m.gp, m.form),
-                    None => {
-                        self.counters.prior_only += 1;
-                        (
-                            PackedGp {
-                                x: &[],
-                                alpha: &[],
-                                chol: &[],
-                                sigma_f: self.prior.sigma_f,
-                                length: self.prior.length,
-                            },
-                            self.prior.form,
-                        )
-                    }
-                };
-                self.gp.form = form;
-                let mut bound = self.gp.bind(gp);
+                if input.model.is_none() {
+                    self.counters.prior_only += 1;
+                }
+                self.prepare(input.model);
                 self.planner.step(
-                    &mut bound,
+                    &mut self.gp,
                     &out.x,
                     &out.u_ref,
                     &self.measured,

@@ -1,6 +1,8 @@
 //! The tick core against an independent computation: the same step done directly with
-//! dcm-core's `StepPlanner` over the *online* GP (`GpLinkModel`, not the packed snapshot view
-//! the controller evaluates), control points and wheel commands computed by hand.
+//! dcm-core's `StepPlanner` whose exact link evaluation (every connectivity row) comes from
+//! the *online* GP (`GpLinkModel`, not the snapshot layout the controller evaluates), control
+//! points and wheel commands computed by hand. Only the ranking of candidate edges (an
+//! approximation by design, see dcm_core::gp_dense) is the controller's own.
 
 mod common;
 
@@ -13,7 +15,9 @@ use dcm_controller::states::StateFault;
 use dcm_controller::tasks::{Goals, TaskReject};
 use dcm_controller::{Method, StopReason, Tick, TickInput, TickOutput};
 use dcm_core::Vec2;
-use dcm_core::link::{DiscLinkModel, GpLinkModel, LinkModel};
+use dcm_core::gp::OnlineGp;
+use dcm_core::gp_dense::DenseGpLinkModel;
+use dcm_core::link::{DiscLinkModel, GpLinkModel, LinkEval, LinkModel, LinkQuery};
 use dcm_core::prior::PriorMean;
 use dcm_core::qp::QpOutcome;
 use dcm_core::step::{StepPlanner, StepReport, goal_seeking};
@@ -24,6 +28,36 @@ use dcm_msgs::{
 };
 
 const NOW: u64 = 50_000_000_000;
+
+/// Exact rows from the online GP, ranking from the controller's layout of the snapshot.
+struct OracleModel {
+    exact: GpLinkModel,
+    ranking: DenseGpLinkModel,
+}
+
+impl OracleModel {
+    fn new(gp: &OnlineGp, slot: &ModelSlot<Box<ModelSnapshot>>) -> Self {
+        let view = slot.view().expect("a snapshot was accepted");
+        let mut ranking = DenseGpLinkModel::new(FORM, MAX_GP_POINTS, 8);
+        ranking.gp.load(&view.gp).expect("fits");
+        Self {
+            exact: GpLinkModel::new(gp.clone(), FORM, 6).with_prior(PriorMean::None, EPS),
+            ranking,
+        }
+    }
+}
+
+impl LinkModel for OracleModel {
+    fn eval(&mut self, q: &[LinkQuery], out: &mut [LinkEval]) {
+        self.exact.eval(q, out);
+    }
+    fn eval_ranking(&mut self, q: &[LinkQuery], out: &mut [LinkEval]) {
+        self.ranking.eval_ranking(q, out);
+    }
+    fn ranking_is_exact(&self) -> bool {
+        false
+    }
+}
 
 /// The oracle: one `StepPlanner` step per call, with its own planner state.
 struct Oracle {
@@ -132,7 +166,7 @@ fn dcm_commands_equal_the_planner_on_the_online_gp() {
     let mut tick = Tick::new(&s);
     let mut out = TickOutput::new(&s.ids);
     let mut oracle = Oracle::new();
-    let mut online = GpLinkModel::new(gp.clone(), FORM, 6).with_prior(PriorMean::None, EPS);
+    let mut online = OracleModel::new(&gp, &slot);
     // Several ticks: the planners' tree hysteresis must evolve identically.
     for k in 0..4u64 {
         let now = NOW + k * 50_000_000;
@@ -265,7 +299,7 @@ fn malformed_snapshots_are_rejected_and_the_last_good_one_is_used() {
     };
     tick.run(&input, &mut out);
     assert_eq!(out.model_seq, 1);
-    let mut online = GpLinkModel::new(gp.clone(), FORM, 6).with_prior(PriorMean::None, EPS);
+    let mut online = OracleModel::new(&gp, &slot);
     let want = Oracle::new().step(
         &mut online,
         &states,

@@ -3,7 +3,8 @@
 //! I/O. Equation names in the docs are the paper's LaTeX labels.
 //!
 //! - [`gp`]: the online GP over R^4 with a bounded active set and incremental Cholesky (faer);
-//! - [`gp_view`]: the same posterior evaluated in place on a published, packed snapshot;
+//! - [`gp_view`]: a published, packed snapshot (validation, in-place posterior);
+//! - [`gp_dense`]: the controller's layout of a snapshot: blocked exact posterior, local GPs;
 //! - [`link`]: the barrier h_ij of one directed link, for DCM (GP) and MCCST (disc);
 //! - [`prior`]: the GP's prior mean (zero as in the paper, or a fitted path-loss law);
 //! - [`data`]: the data rule (R >= psi, label R - eps);
@@ -18,6 +19,7 @@ pub mod cbf;
 pub mod data;
 pub mod fit;
 pub mod gp;
+pub mod gp_dense;
 pub mod gp_view;
 pub mod graph;
 pub mod link;

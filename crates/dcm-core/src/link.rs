@@ -30,8 +30,22 @@ pub struct LinkQuery {
 
 /// A model of the connectivity barrier h_ij.
 pub trait LinkModel {
-    /// Evaluates h and its gradient for every query (`out.len() == queries.len()`).
+    /// Evaluates h and its gradient for every query (`out.len() == queries.len()`). This is
+    /// the model's exact h: every connectivity row of the QP is built from it.
     fn eval(&mut self, queries: &[LinkQuery], out: &mut [LinkEval]);
+
+    /// h and its gradient used only to rank candidate edges (their weights, eq.
+    /// weight_gaussian, and certified class) before the tree is chosen; the planner
+    /// re-evaluates the chosen tree with [`LinkModel::eval`]. Defaults to the exact `eval`.
+    fn eval_ranking(&mut self, queries: &[LinkQuery], out: &mut [LinkEval]) {
+        self.eval(queries, out);
+    }
+
+    /// True when [`LinkModel::eval_ranking`] equals [`LinkModel::eval`] (the planner then
+    /// skips the re-evaluation).
+    fn ranking_is_exact(&self) -> bool {
+        true
+    }
 }
 
 /// How the GP posterior becomes the barrier h.

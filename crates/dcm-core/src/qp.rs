@@ -94,11 +94,22 @@ pub fn solve(
     p: &QpParams,
     u: &mut [Vec2],
 ) -> (QpOutcome, f64) {
+    if rows.iter().any(|r| cannot_hold(r, alpha)) {
+        // The hard QP is certainly infeasible: one solve instead of two.
+        return solve_relaxed(u_ref, rows, alpha, p, u);
+    }
     let (out, _) = solve_once(u_ref, rows, alpha, p, false, u);
     match out {
         QpOutcome::Infeasible => solve_relaxed(u_ref, rows, alpha, p, u),
         o => (o, 0.0),
     }
+}
+
+/// True when `a_i.u_i + a_j.u_j >= rhs` has no solution with ||u_i||, ||u_j|| <= alpha: the
+/// largest left-hand side under the speed bound is alpha (|a_i| + |a_j|).
+pub fn cannot_hold(r: &CbfRow, alpha: f64) -> bool {
+    let reach = alpha * (r.a_i.norm() + if r.j.is_some() { r.a_j.norm() } else { 0.0 });
+    reach < r.rhs - 1e-9 * (1.0 + r.rhs.abs())
 }
 
 /// The relaxed QP of the module docs.
@@ -306,6 +317,44 @@ mod tests {
         let (o, _) = solve(&u_ref, &[], 0.2, &QpParams::default(), &mut u);
         assert_eq!(o, QpOutcome::Solved);
         assert!((u[0] - Vec2::new(0.12, 0.16)).norm() < 1e-5);
+    }
+
+    #[test]
+    fn cannot_hold_agrees_with_brute_force_over_the_speed_bound() {
+        // The best controls for a row are u_i = alpha a_i/|a_i|, u_j = alpha a_j/|a_j|;
+        // brute force over a grid of the two discs' boundaries.
+        let alpha = 0.2;
+        let mut seen = [0usize; 2];
+        for k in 0..400 {
+            let t = f64::from(k);
+            let row = CbfRow {
+                kind: RowKind::Connectivity,
+                i: 0,
+                a_i: Vec2::new((0.37 * t).sin(), (0.11 * t).cos()) * (1.0 + (t * 0.05).sin()),
+                j: Some(1),
+                a_j: Vec2::new((0.23 * t).cos(), (0.71 * t).sin()),
+                rhs: 0.6 * (0.013 * t).sin() - 0.1,
+            };
+            let mut best = f64::NEG_INFINITY;
+            for a in 0..90 {
+                for b in 0..90 {
+                    let ua = f64::from(a) * std::f64::consts::TAU / 90.0;
+                    let ub = f64::from(b) * std::f64::consts::TAU / 90.0;
+                    let u = [
+                        alpha * Vec2::new(ua.cos(), ua.sin()),
+                        alpha * Vec2::new(ub.cos(), ub.sin()),
+                    ];
+                    best = best.max(row.slack(&u));
+                }
+            }
+            let reach = alpha * (row.a_i.norm() + row.a_j.norm());
+            if (reach - row.rhs).abs() < 1e-2 {
+                continue; // the grid cannot resolve the boundary
+            }
+            seen[usize::from(cannot_hold(&row, alpha))] += 1;
+            assert_eq!(cannot_hold(&row, alpha), best < 0.0, "row {k}: best {best}");
+        }
+        assert!(seen[0] > 20 && seen[1] > 20, "{seen:?}");
     }
 
     #[test]

@@ -38,6 +38,12 @@ pub struct ControlParams {
     /// on average everywhere in the survey, while the GP's gradient in a sparsely measured
     /// region can be weak or point the wrong way.
     pub fallback_range: f64,
+    /// Pairs closer than this (m) are ranked, and become candidates when the model
+    /// certifies them; farther pairs are candidates only when measured or in the previous
+    /// tree. Bounds the per-step work at large teams (`inf`: every pair).
+    pub candidate_range: f64,
+    /// Most tree / exact-verification rounds per step (see [`StepPlanner::step`]).
+    pub tree_rounds: usize,
 }
 
 impl Default for ControlParams {
@@ -49,6 +55,8 @@ impl Default for ControlParams {
             r_obs: 0.28,
             qp: QpParams::default(),
             fallback_range: 0.4,
+            candidate_range: 1.5,
+            tree_rounds: 4,
         }
     }
 }
@@ -56,9 +64,10 @@ impl Default for ControlParams {
 /// Wall-clock time of each stage of one step (s).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StageTimes {
-    /// Link model evaluation (h and gradients of every candidate edge).
+    /// Link model evaluation: ranking of the candidate edges and the exact evaluation of the
+    /// tree's links.
     pub links: f64,
-    /// Weights and the spanning tree.
+    /// Weights and the spanning tree (every round).
     pub tree: f64,
     /// Building the rows and solving the QP.
     pub qp: f64,
@@ -81,22 +90,40 @@ pub struct StepReport {
     pub min_tree_h: f64,
     /// (h_ab, h_ba) of every tree edge, in the order of `tree`.
     pub tree_h: Vec<(f64, f64)>,
+    /// Candidate edges ranked.
+    pub candidates: usize,
+    /// Directed links evaluated exactly (2 per verified tree edge).
+    pub exact_links: usize,
+    /// Tree / verification rounds (1 when the ranking is exact or was right).
+    pub rounds: usize,
     /// Stage timings.
     pub times: StageTimes,
 }
+
+/// No candidate pair (i, j) in `pair_index`.
+const NO_PAIR: usize = usize::MAX;
 
 /// Reusable planner state for one team size.
 pub struct StepPlanner {
     n: usize,
     queries: Vec<LinkQuery>,
-    evals: Vec<LinkEval>,
+    /// Ranking evaluation of every ranked pair (2 per pair: i -> j, j -> i).
+    ranked: Vec<LinkEval>,
+    /// Exact evaluation where `is_exact` (same layout as `ranked`).
+    exact: Vec<LinkEval>,
+    is_exact: Vec<bool>,
     pairs: Vec<(usize, usize)>,
     edges: Vec<Edge>,
     uf: UnionFind,
     rows: Vec<CbfRow>,
+    /// Pairs (index into `pairs`) of the tree whose exact evaluation is pending.
+    pending: Vec<usize>,
+    pending_q: Vec<LinkQuery>,
+    pending_e: Vec<LinkEval>,
     /// Tree edges of the previous step, as adjacency (kept as candidates, see `step`).
     prev_tree: Vec<bool>,
-    /// `pair_index[i * n + j]`: index into `pairs` of the candidate pair (i, j), i < j.
+    /// `pair_index[i * n + j]`: index into `pairs` of the ranked pair (i, j), i < j, or
+    /// `NO_PAIR`.
     pair_index: Vec<usize>,
 }
 
@@ -107,13 +134,18 @@ impl StepPlanner {
         Self {
             n,
             queries: Vec::with_capacity(2 * m),
-            evals: Vec::with_capacity(2 * m),
+            ranked: Vec::with_capacity(2 * m),
+            exact: Vec::with_capacity(2 * m),
+            is_exact: Vec::with_capacity(m),
             pairs: Vec::with_capacity(m),
             edges: Vec::with_capacity(m),
             uf: UnionFind::default(),
             rows: Vec::with_capacity(4 * m + 64 * n),
+            pending: Vec::with_capacity(n),
+            pending_q: Vec::with_capacity(2 * n),
+            pending_e: Vec::with_capacity(2 * n),
             prev_tree: vec![false; n * n],
-            pair_index: vec![0; n * n],
+            pair_index: vec![NO_PAIR; n * n],
         }
     }
 
@@ -127,11 +159,29 @@ impl StepPlanner {
         self.n == 0
     }
 
+    /// The weight of eq. weight_gaussian, raised by [`UNCERTIFIED_PENALTY`] unless certified.
+    fn weight(e: &[LinkEval], i: usize, j: usize, u_ref: &[Vec2], gamma: f64) -> f64 {
+        let certified = e[0].h >= 0.0 && e[1].h >= 0.0;
+        let w = -(link_margin(&e[0], u_ref[i], u_ref[j], gamma)
+            + link_margin(&e[1], u_ref[j], u_ref[i], gamma));
+        let w = if w.is_finite() {
+            w
+        } else {
+            UNCERTIFIED_PENALTY
+        };
+        if certified {
+            w
+        } else {
+            w + UNCERTIFIED_PENALTY
+        }
+    }
+
     /// Runs one step. `measured[i * n + j]` (symmetric) says whether the pair is an edge of
     /// the strong-connectivity graph as measured now (both readings >= eps). The candidate
     /// graph G of the tree is the union of
     /// - the measured edges,
-    /// - the pairs the model certifies (h >= 0 in both directions), and
+    /// - the pairs closer than `p.candidate_range` that the model certifies (h >= 0 in both
+    ///   directions), and
     /// - the previous step's tree edges (the maintained tree stays a candidate until a
     ///   cheaper spanning tree replaces it, so one noisy reading cannot drop a link; if its h
     ///   has become negative the QP's rows, or recovery, restore it).
@@ -141,8 +191,14 @@ impl StepPlanner {
     /// tree of certified edges exists (the paper's weight rule orders edges within each class;
     /// across classes it would let a large predicted hdot buy an edge whose h < 0).
     ///
-    /// Once the tree spans the team it keeps spanning. `obstacles` are sphere centres.
-    /// Writes the controls to `u` (zero unless the outcome is usable).
+    /// Edges are ranked with [`LinkModel::eval_ranking`]; the links of the chosen tree are
+    /// then evaluated exactly ([`LinkModel::eval`]). When an exact class (certified or not)
+    /// differs from the ranked one, the edges evaluated so far take their exact weights and
+    /// the tree is chosen again, at most `p.tree_rounds` times. Every connectivity row uses
+    /// the exact h and gradient.
+    ///
+    /// `obstacles` are sphere centres. Writes the controls to `u` (zero unless the outcome
+    /// is usable).
     #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
@@ -157,52 +213,82 @@ impl StepPlanner {
     ) {
         let n = self.n;
         let t0 = Instant::now();
+        let range2 = p.candidate_range * p.candidate_range;
         self.pairs.clear();
         self.queries.clear();
         for i in 0..n {
             for j in i + 1..n {
-                self.pair_index[i * n + j] = self.pairs.len();
-                self.pairs.push((i, j));
-                self.queries.push(LinkQuery { tx: x[i], rx: x[j] });
-                self.queries.push(LinkQuery { tx: x[j], rx: x[i] });
+                let k = i * n + j;
+                self.pair_index[k] = NO_PAIR;
+                if measured[k] || self.prev_tree[k] || (x[i] - x[j]).norm_squared() <= range2 {
+                    self.pair_index[k] = self.pairs.len();
+                    self.pairs.push((i, j));
+                    self.queries.push(LinkQuery { tx: x[i], rx: x[j] });
+                    self.queries.push(LinkQuery { tx: x[j], rx: x[i] });
+                }
             }
         }
-        self.evals.clear();
-        self.evals.resize(self.queries.len(), LinkEval::default());
-        model.eval(&self.queries, &mut self.evals);
-        let t1 = Instant::now();
+        let m = self.pairs.len();
+        self.ranked.clear();
+        self.ranked.resize(2 * m, LinkEval::default());
+        model.eval_ranking(&self.queries, &mut self.ranked);
+        self.is_exact.clear();
+        self.exact.clear();
+        if model.ranking_is_exact() {
+            self.exact.extend_from_slice(&self.ranked);
+            self.is_exact.resize(m, true);
+        } else {
+            self.exact.resize(2 * m, LinkEval::default());
+            self.is_exact.resize(m, false);
+        }
+        let mut t_links = t0.elapsed().as_secs_f64();
 
+        let ta = Instant::now();
         self.edges.clear();
         for (k, &(i, j)) in self.pairs.iter().enumerate() {
-            let (eij, eji) = (&self.evals[2 * k], &self.evals[2 * k + 1]);
-            let certified = eij.h >= 0.0 && eji.h >= 0.0;
+            let e = &self.ranked[2 * k..2 * k + 2];
+            let certified = e[0].h >= 0.0 && e[1].h >= 0.0;
             if !(measured[i * n + j] || certified || self.prev_tree[i * n + j]) {
                 continue;
             }
-            let w = -(link_margin(eij, u_ref[i], u_ref[j], p.gamma)
-                + link_margin(eji, u_ref[j], u_ref[i], p.gamma));
-            let w = if w.is_finite() {
-                w
-            } else {
-                UNCERTIFIED_PENALTY
-            };
             self.edges.push(Edge {
                 a: i,
                 b: j,
-                w: if certified {
-                    w
-                } else {
-                    w + UNCERTIFIED_PENALTY
-                },
+                w: Self::weight(e, i, j, u_ref, p.gamma),
             });
         }
-        report.spanning = minimum_spanning_tree(n, &mut self.edges, &mut self.uf, &mut report.tree);
+        let mut t_tree = ta.elapsed().as_secs_f64();
+        report.candidates = self.edges.len();
+        report.exact_links = 0;
+        report.rounds = 0;
+        loop {
+            let ta = Instant::now();
+            report.spanning =
+                minimum_spanning_tree(n, &mut self.edges, &mut self.uf, &mut report.tree);
+            report.rounds += 1;
+            t_tree += ta.elapsed().as_secs_f64();
+            let tb = Instant::now();
+            let changed = self.verify_tree(model, x, &report.tree);
+            report.exact_links += 2 * self.pending.len();
+            t_links += tb.elapsed().as_secs_f64();
+            if !changed || report.rounds >= p.tree_rounds.max(1) {
+                break;
+            }
+            let ta = Instant::now();
+            for ed in self.edges.iter_mut() {
+                let k = self.pair_index[ed.a * n + ed.b];
+                if self.is_exact[k] {
+                    ed.w = Self::weight(&self.exact[2 * k..2 * k + 2], ed.a, ed.b, u_ref, p.gamma);
+                }
+            }
+            t_tree += ta.elapsed().as_secs_f64();
+        }
         self.prev_tree.fill(false);
         for e in &report.tree {
             self.prev_tree[e.a * n + e.b] = true;
         }
-        let t2 = Instant::now();
 
+        let t2 = Instant::now();
         self.rows.clear();
         let mut counts = [0usize; 3];
         let reach = 2.0 * p.alpha / p.gamma.max(1e-9);
@@ -225,7 +311,8 @@ impl StepPlanner {
         report.tree_h.clear();
         for e in &report.tree {
             let k = self.pair_index[e.a * n + e.b];
-            let (eab, eba) = (&self.evals[2 * k], &self.evals[2 * k + 1]);
+            let (eab, eba) = (&self.exact[2 * k], &self.exact[2 * k + 1]);
+            debug_assert!(self.is_exact[k], "tree links are evaluated exactly");
             self.rows.push(connectivity_row(e.a, e.b, eab, p.gamma));
             self.rows.push(connectivity_row(e.b, e.a, eba, p.gamma));
             min_h = min_h.min(eab.h).min(eba.h);
@@ -252,10 +339,48 @@ impl StepPlanner {
         report.rows = counts;
         report.min_tree_h = min_h;
         report.times = StageTimes {
-            links: (t1 - t0).as_secs_f64(),
-            tree: (t2 - t1).as_secs_f64(),
+            links: t_links,
+            tree: t_tree,
             qp: (t3 - t2).as_secs_f64(),
         };
+    }
+
+    /// Evaluates exactly the tree links not yet evaluated (their pairs are left in
+    /// `pending`); true when one's exact class differs from its ranked class.
+    fn verify_tree(&mut self, model: &mut dyn LinkModel, x: &[Vec2], tree: &[Edge]) -> bool {
+        let n = self.n;
+        self.pending.clear();
+        self.pending_q.clear();
+        for e in tree {
+            let k = self.pair_index[e.a * n + e.b];
+            if !self.is_exact[k] {
+                self.pending.push(k);
+                self.pending_q.push(LinkQuery {
+                    tx: x[e.a],
+                    rx: x[e.b],
+                });
+                self.pending_q.push(LinkQuery {
+                    tx: x[e.b],
+                    rx: x[e.a],
+                });
+            }
+        }
+        if self.pending.is_empty() {
+            return false;
+        }
+        self.pending_e.clear();
+        self.pending_e
+            .resize(self.pending_q.len(), LinkEval::default());
+        model.eval(&self.pending_q, &mut self.pending_e);
+        let cert = |e: &[LinkEval]| e[0].h >= 0.0 && e[1].h >= 0.0;
+        let mut changed = false;
+        for (t, &k) in self.pending.iter().enumerate() {
+            let ex = &self.pending_e[2 * t..2 * t + 2];
+            changed |= cert(ex) != cert(&self.ranked[2 * k..2 * k + 2]);
+            self.exact[2 * k..2 * k + 2].copy_from_slice(ex);
+            self.is_exact[k] = true;
+        }
+        changed
     }
 }
 
@@ -295,6 +420,90 @@ mod tests {
                 let u = alpha * Vec2::new(th.cos(), th.sin());
                 let row = obstacle_row(0, d, Vec2::zeros(), r, gamma);
                 assert!(row.slack(&[u]) >= -1e-12);
+            }
+        }
+    }
+
+    /// Exact h from one disc, ranking from a wider (optimistic) or narrower one.
+    struct Skewed {
+        exact: DiscLinkModel,
+        ranking: DiscLinkModel,
+    }
+
+    impl LinkModel for Skewed {
+        fn eval(&mut self, q: &[LinkQuery], out: &mut [LinkEval]) {
+            self.exact.eval(q, out);
+        }
+        fn eval_ranking(&mut self, q: &[LinkQuery], out: &mut [LinkEval]) {
+            self.ranking.eval(q, out);
+        }
+        fn ranking_is_exact(&self) -> bool {
+            false
+        }
+    }
+
+    #[test]
+    fn wrong_ranking_is_corrected_and_rows_use_the_exact_model() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let p = ControlParams {
+            candidate_range: f64::INFINITY,
+            tree_rounds: 50,
+            ..ControlParams::default()
+        };
+        for trial in 0..200 {
+            let n = rng.random_range(3..8);
+            let x: Vec<Vec2> = (0..n)
+                .map(|_| Vec2::new(rng.random_range(0.0..2.5), rng.random_range(0.0..2.5)))
+                .collect();
+            let u_ref: Vec<Vec2> = (0..n)
+                .map(|_| Vec2::new(rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2)))
+                .collect();
+            let measured = vec![false; n * n];
+            let exact = DiscLinkModel { range: 1.0 };
+            let ranking = DiscLinkModel {
+                range: rng.random_range(0.6..1.6),
+            };
+            let mut skewed = Skewed { exact, ranking };
+            let mut planner = StepPlanner::new(n);
+            let mut u = vec![Vec2::zeros(); n];
+            let mut rep = StepReport::default();
+            planner.step(
+                &mut skewed,
+                &x,
+                &u_ref,
+                &measured,
+                &[],
+                &p,
+                &mut u,
+                &mut rep,
+            );
+            // The rows carry the exact h of every tree link.
+            for (e, &(hab, hba)) in rep.tree.iter().zip(&rep.tree_h) {
+                let d2 = (x[e.a] - x[e.b]).norm_squared();
+                assert!((hab - (1.0 - d2)).abs() < 1e-12 && (hba - (1.0 - d2)).abs() < 1e-12);
+            }
+            // Both directions of at least every final tree edge were evaluated exactly.
+            assert!(rep.exact_links >= 2 * rep.tree.len() && rep.exact_links % 2 == 0);
+            // Oracle: the exact model everywhere. Whenever it spans the team with certified
+            // edges, the corrected tree is certified too (certified edges come first).
+            let mut planner2 = StepPlanner::new(n);
+            let mut rep2 = StepReport::default();
+            let mut exact_only = exact;
+            planner2.step(
+                &mut exact_only,
+                &x,
+                &u_ref,
+                &measured,
+                &[],
+                &p,
+                &mut u,
+                &mut rep2,
+            );
+            let certified = |r: &StepReport| r.tree_h.iter().all(|&(a, b)| a >= 0.0 && b >= 0.0);
+            if rep2.spanning && certified(&rep2) && ranking.range >= exact.range {
+                // An optimistic ranking sees every exactly certified edge as certified.
+                assert!(rep.spanning && certified(&rep), "trial {trial}");
             }
         }
     }

@@ -44,6 +44,22 @@ pub struct ControlParams {
     pub candidate_range: f64,
     /// Most tree / exact-verification rounds per step (see [`StepPlanner::step`]).
     pub tree_rounds: usize,
+    /// Class-K gain of a connectivity row whose h < 0 (outside the safe set): hdot >=
+    /// -restore_gamma h. A gain above `gamma` returns a link the model no longer certifies
+    /// faster (any extended class-K function keeps the CBF condition; only its slope
+    /// outside the safe set changes). Defaults to `gamma`'s default.
+    pub restore_gamma: f64,
+}
+
+impl ControlParams {
+    /// The class-K gain of a connectivity row with barrier value `h`.
+    pub fn link_gain(&self, h: f64) -> f64 {
+        if h < 0.0 {
+            self.restore_gamma
+        } else {
+            self.gamma
+        }
+    }
 }
 
 impl Default for ControlParams {
@@ -57,6 +73,7 @@ impl Default for ControlParams {
             fallback_range: 0.4,
             candidate_range: 1.5,
             tree_rounds: 4,
+            restore_gamma: 1.0,
         }
     }
 }
@@ -313,8 +330,10 @@ impl StepPlanner {
             let k = self.pair_index[e.a * n + e.b];
             let (eab, eba) = (&self.exact[2 * k], &self.exact[2 * k + 1]);
             debug_assert!(self.is_exact[k], "tree links are evaluated exactly");
-            self.rows.push(connectivity_row(e.a, e.b, eab, p.gamma));
-            self.rows.push(connectivity_row(e.b, e.a, eba, p.gamma));
+            self.rows
+                .push(connectivity_row(e.a, e.b, eab, p.link_gain(eab.h)));
+            self.rows
+                .push(connectivity_row(e.b, e.a, eba, p.link_gain(eba.h)));
             min_h = min_h.min(eab.h).min(eba.h);
             report.tree_h.push((eab.h, eba.h));
             counts[2] += 2;
@@ -505,6 +524,40 @@ mod tests {
                 // An optimistic ranking sees every exactly certified edge as certified.
                 assert!(rep.spanning && certified(&rep), "trial {trial}");
             }
+        }
+    }
+
+    #[test]
+    fn an_uncertified_link_returns_at_the_restore_gain() {
+        // Two robots 1.1 m apart, disc 1.0 m: h = 1 - 1.21 < 0. With u_ref = 0 the minimal
+        // control meets hdot = -restore_gamma h exactly (the row binds).
+        let x = [Vec2::new(0.0, 0.0), Vec2::new(1.1, 0.0)];
+        let h = 1.0 - 1.21;
+        for rg in [1.0, 2.5] {
+            let p = ControlParams {
+                restore_gamma: rg,
+                fallback_range: 0.0,
+                ..ControlParams::default()
+            };
+            let mut planner = StepPlanner::new(2);
+            let mut u = [Vec2::zeros(); 2];
+            let mut rep = StepReport::default();
+            let measured = [false, true, true, false];
+            let mut model = DiscLinkModel { range: 1.0 };
+            planner.step(
+                &mut model,
+                &x,
+                &[Vec2::zeros(); 2],
+                &measured,
+                &[],
+                &p,
+                &mut u,
+                &mut rep,
+            );
+            assert_eq!(rep.outcome, Some(QpOutcome::Solved));
+            let d = x[0] - x[1];
+            let hdot = -2.0 * d.dot(&(u[0] - u[1]));
+            assert!((hdot + rg * h).abs() < 1e-5, "rg {rg}: hdot {hdot}");
         }
     }
 

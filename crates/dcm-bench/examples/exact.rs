@@ -1,8 +1,10 @@
-//! Throughput of the exact posterior: the dense (faer, column-major) evaluation of the
-//! recommended change against the packed view the controller uses now, for a few (N, Q, m).
-//! `cargo run --release -p dcm-bench --example exact`
-use dcm_bench::{ctrl, proposal::DenseGp, scene};
+//! Throughput of the exact posterior: the controller's evaluation layout
+//! (`dcm_core::gp_dense::DenseGp::exact`, blocked faer solves) against the packed view
+//! (`gp_view`), for a few (N, Q, m = queries per call; the controller verifies 2 (N - 1)
+//! tree links at a time). `cargo run --release -p dcm-bench --example exact`
+use dcm_bench::{ctrl, scene};
 use dcm_core::gp::{GpInput, Posterior};
+use dcm_core::gp_dense::DenseGp;
 use std::time::Instant;
 
 fn main() -> anyhow::Result<()> {
@@ -19,7 +21,7 @@ fn main() -> anyhow::Result<()> {
         let (mut gp, _) = scene::filled_gp(&env, &team, q, 17)?;
         let packed = ctrl::Packed::of(&mut gp);
         let mut d = DenseGp::new(q, m);
-        d.load(&packed.view());
+        d.load(&packed.view())?;
         let qs: Vec<GpInput> = (0..m)
             .map(|k| {
                 let i = k % n;
@@ -38,7 +40,7 @@ fn main() -> anyhow::Result<()> {
             best = best.min(t.elapsed().as_secs_f64());
             cpu = cpu.min(dcm_bench::machine::thread_cpu_s() - c0);
         }
-        // Same through the packed view (what the controller runs now).
+        // Same through the packed view.
         let view = packed.view();
         let mut scratch = vec![0.0; view.scratch_len(64)];
         let mut out2 = vec![Posterior::default(); m];
@@ -50,14 +52,14 @@ fn main() -> anyhow::Result<()> {
             }
             best2 = best2.min(t.elapsed().as_secs_f64());
         }
-        let madds = (q * q * m) as f64;
+        let flops = ctrl::exact_flops(q) * m as f64;
         println!(
-            "n={n} q={q} m={m}: dense {:.3} ms (cpu {:.3}) {:.1} Gmadd/s | packed {:.3} ms {:.1} Gmadd/s",
+            "n={n} q={q} m={m}: dense {:.3} ms (cpu {:.3}) {:.1} GFLOP/s | packed {:.3} ms {:.1} GFLOP/s",
             best * 1e3,
             cpu * 1e3,
-            madds / best / 1e9,
+            flops / best / 1e9,
             best2 * 1e3,
-            madds / best2 / 1e9
+            flops / best2 / 1e9
         );
     }
     Ok(())

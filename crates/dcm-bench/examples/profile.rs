@@ -1,6 +1,7 @@
-//! Profiling target: one (N, Q) cell of the controller-step benchmark, current planner or the
-//! prototype, for `perf record` / `valgrind --tool=callgrind`.
-//! `cargo run --release -p dcm-bench --example profile -- <n> <q> <current|proposal> [ticks]`
+//! Profiling target: one (N, Q) cell of the controller-step benchmark, the production step
+//! (`Tick::run`) or the exact-ranking comparison, for `perf record` /
+//! `valgrind --tool=callgrind`.
+//! `cargo run --release -p dcm-bench --example profile -- <n> <q> <production|exact> [ticks]`
 use dcm_bench::ctrl::{self, CellBudget};
 use dcm_bench::scene::{self, Env};
 
@@ -8,7 +9,7 @@ fn main() -> anyhow::Result<()> {
     let a: Vec<String> = std::env::args().collect();
     let n: usize = a.get(1).and_then(|v| v.parse().ok()).unwrap_or(20);
     let q: usize = a.get(2).and_then(|v| v.parse().ok()).unwrap_or(1000);
-    let which = a.get(3).cloned().unwrap_or_else(|| "current".into());
+    let which = a.get(3).cloned().unwrap_or_else(|| "production".into());
     let ticks: usize = a.get(4).and_then(|v| v.parse().ok()).unwrap_or(50);
     dcm_bench::machine::pin_to_cpu(1);
     let env = Env::load()?;
@@ -21,23 +22,22 @@ fn main() -> anyhow::Result<()> {
         time_s: 1e9,
         warmup: 1,
     };
-    if which == "proposal" {
-        let r = ctrl::run_cell_proposal(&env, &team, &packed, budget, 5 + n as u64);
-        println!(
-            "proposal N={n} Q={q}: p50 {:.3} ms p99 {:.3} ms cpu p50 {:.3} ms",
-            r.total.p50 * 1e-3,
-            r.total.p99 * 1e-3,
-            r.total_cpu.p50 * 1e-3
-        );
+    let r = if which == "exact" {
+        ctrl::run_cell_exact_ranking(&env, &team, &packed, budget, 5 + n as u64)
     } else {
-        let r = ctrl::run_cell(&env, &team, &packed, budget, 5 + n as u64);
-        println!(
-            "current N={n} Q={q}: p50 {:.3} ms p99 {:.3} ms cpu p50 {:.3} ms, links {:.3} ms",
-            r.total.p50 * 1e-3,
-            r.total.p99 * 1e-3,
-            r.total_cpu.p50 * 1e-3,
-            r.links.p50 * 1e-3
-        );
-    }
+        ctrl::run_cell(&env, &team, &packed, budget, 5 + n as u64)
+    };
+    println!(
+        "{which} N={n} Q={q}: p50 {:.3} ms p99 {:.3} ms cpu p50 {:.3} ms, links {:.3} ms, exact {:.3} ms ({:.0} links, {:.1} GFLOP/s), {:.1} exact links, {:.2} rounds",
+        r.total.p50 * 1e-3,
+        r.total.p99 * 1e-3,
+        r.total_cpu.p50 * 1e-3,
+        r.links.p50 * 1e-3,
+        r.exact.p50 * 1e-3,
+        r.exact_timed_links,
+        r.exact_gflops,
+        r.exact_links,
+        r.rounds
+    );
     Ok(())
 }

@@ -1,4 +1,5 @@
-//! The prototype's trees against the exact planner's for one (N, Q):
+//! The production planner's trees (local-GP ranking) against the exact-ranking planner's for
+//! one (N, Q):
 //! `cargo run --release -p dcm-bench --example quality -- <n> <q> <ticks>`
 use dcm_bench::ctrl;
 use dcm_bench::scene::{self, Env};

@@ -3,7 +3,8 @@
 //! versus refactorising K + diag(noise) from scratch with faer (`Mat::llt`, O(Q^3)); the
 //! alpha refresh; and publishing the model snapshot in place (`Outbox::publish_in_place` of
 //! `ModelSnapshot` filled by ingest's own `SnapshotWriter`), with the controller-side check of
-//! a new snapshot and the unpacking the recommended change needs.
+//! a new snapshot and its copy into the controller's evaluation layout
+//! (`dcm_core::gp_dense::DenseGp::load`, what `Tick::prepare` runs after publishing).
 
 use std::time::Instant;
 
@@ -38,7 +39,8 @@ pub struct IngestResult {
     pub publish: Option<Summary>,
     /// Controller: `check_snapshot` of a new snapshot (O(Q^2) scan).
     pub check: Option<Summary>,
-    /// Unpacking a snapshot to column-major L (the recommended change), once per snapshot.
+    /// Controller: the copy of a new snapshot into its evaluation layout
+    /// (`DenseGp::load`: U = L^T column-major, labels, noise, grid), once per snapshot.
     pub unpack: Option<Summary>,
 }
 
@@ -165,7 +167,7 @@ pub fn run(
             };
             let mut writer = SnapshotWriter::new(meta, q);
             let (mut pubs, mut checks, mut unpacks) = (vec![], vec![], vec![]);
-            let mut dense = crate::proposal::DenseGp::new(q, 1);
+            let mut dense = dcm_core::gp_dense::DenseGp::new(q, 1);
             for k in 0..budget.publishes {
                 let t = Instant::now();
                 outbox.publish_in_place(|m| writer.fill(&mut gp, k as u64, m))?;
@@ -180,7 +182,9 @@ pub fn run(
                     let view = dcm_controller::model::ModelRef::of(s)
                         .map_err(|e| anyhow!("snapshot view: {e}"))?;
                     let t = Instant::now();
-                    dense.load(&view.gp);
+                    dense
+                        .load(&view.gp)
+                        .map_err(|e| anyhow!("snapshot copy: {e}"))?;
                     unpacks.push(t.elapsed().as_secs_f64() * 1e6);
                 }
             }

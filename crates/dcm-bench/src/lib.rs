@@ -10,7 +10,6 @@ pub mod ingest;
 pub mod ipc;
 pub mod machine;
 pub mod plot;
-pub mod proposal;
 pub mod qpbench;
 pub mod report;
 pub mod scene;

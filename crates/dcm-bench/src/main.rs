@@ -31,8 +31,8 @@ struct Common {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Controller step (current StepPlanner and the prototype of the recommended change) vs
-    /// team size N and GP size Q.
+    /// Controller step (`Tick::run`, and the same planner with exact ranking for comparison)
+    /// vs team size N and GP size Q; then the comparison of their trees (quality.csv).
     Step {
         #[command(flatten)]
         common: Common,
@@ -42,9 +42,13 @@ enum Cmd {
         /// GP active-set sizes.
         #[arg(long, value_delimiter = ',', default_values_t = ctrl::GP_SIZES)]
         gp_sizes: Vec<usize>,
-        /// Skip the prototype.
+        /// Skip the exact-ranking comparison and the quality check.
         #[arg(long)]
-        no_proposal: bool,
+        no_compare: bool,
+        /// Before each cell, wait at most this long (s) for other processes to leave the
+        /// CPUs (0: do not wait; the column others_cpus records the load either way).
+        #[arg(long, default_value_t = 10.0)]
+        quiet_wait: f64,
     },
     /// GP append + evict vs refactorising; snapshot publishing.
     Ingest {
@@ -106,13 +110,21 @@ fn main() -> Result<()> {
             common,
             sizes,
             gp_sizes,
-            no_proposal,
+            no_compare,
+            quiet_wait,
         } => {
             let o = opts(&common);
             suite::write_machine(&o)?;
             let env = Env::load()?;
-            suite::step(&env, &o, &sizes, &gp_sizes, !no_proposal)?;
-            if !no_proposal {
+            suite::step(
+                &env,
+                &o,
+                &sizes,
+                &gp_sizes,
+                !no_compare,
+                std::time::Duration::from_secs_f64(quiet_wait.max(0.0)),
+            )?;
+            if !no_compare {
                 suite::quality(&env, &o)?;
             }
         }

@@ -36,7 +36,14 @@ pub fn run_all(o: &Opts, skip: &[String]) -> Result<()> {
         suite::e2e(&env, o, &[5, 20])?;
     }
     if on("step") {
-        suite::step(&env, o, &sizes, &gp_sizes, true)?;
+        suite::step(
+            &env,
+            o,
+            &sizes,
+            &gp_sizes,
+            true,
+            std::time::Duration::from_secs(10),
+        )?;
         suite::quality(&env, o)?;
     }
     Ok(())
@@ -60,6 +67,9 @@ fn f(v: f64, d: usize) -> String {
     }
 }
 
+/// The step targets: (N, Q, p99 limit in ms) of the production step.
+pub const TARGETS: [(usize, usize, f64); 2] = [(20, 1000, 5.0), (100, 2000, 50.0)];
+
 fn verdict(ok: bool) -> &'static str {
     if ok { "**met**" } else { "**missed**" }
 }
@@ -69,8 +79,7 @@ pub fn render(dir: &Path) -> Result<String> {
     let mut md = String::new();
     let machine = std::fs::read_to_string(dir.join("machine.txt")).unwrap_or_default();
     let step = load(dir, "step.csv");
-    let prop = load(dir, "proposal.csv");
-    let dense = load(dir, "dense.csv");
+    let exact = load(dir, "exact_ranking.csv");
     let ing = load(dir, "ingest.csv");
     let qp = load(dir, "qp.csv");
     let ipc = load(dir, "ipc.csv");
@@ -105,14 +114,10 @@ pub fn render(dir: &Path) -> Result<String> {
     // Targets.
     writeln!(md, "## Targets\n")?;
     writeln!(md, "| target | measured | verdict |\n|---|---|---|")?;
-    for (n, q, lim) in [(20usize, 1000usize, 5.0f64), (100, 2000, 50.0)] {
+    for (n, q, lim) in TARGETS {
         for (name, t) in [
-            ("current `StepPlanner`", &step),
-            (
-                "change 1 alone: Level-3 exact evaluation, same planner",
-                &dense,
-            ),
-            ("changes 1 + 2: exact only for the tree (prototype)", &prop),
+            ("production step, `Tick::run`", &step),
+            ("reference, not the target: exact ranking", &exact),
         ] {
             if let Some(t) = t
                 && let Some(r) = find(t, n, q)
@@ -121,15 +126,17 @@ pub fn render(dir: &Path) -> Result<String> {
                 let cpu = t.num(r, "cpu_ms_p99");
                 writeln!(
                     md,
-                    "| step N = {n}, Q = {q}: p99 <= {lim} ms ({name}) | p99 {} ms (CPU p99 {} ms), median {} ms | {} ({}) |",
+                    "| step N = {n}, Q = {q}: p99 <= {lim} ms ({name}) | p99 {} ms (CPU p99 {} ms), median {} ms, max {} ms; others {} CPUs | {} ({}) |",
                     f(p99, 2),
                     f(cpu, 2),
                     f(t.num(r, "total_ms_p50"), 2),
+                    f(t.num(r, "total_ms_max"), 2),
+                    t.text(r, "others_cpus"),
                     verdict(p99 <= lim),
                     if p99 <= lim {
                         format!("{}x margin", f(lim / p99, 1))
                     } else {
-                        format!("{}x over", f(p99 / lim, 1))
+                        format!("{}x over, by {} ms", f(p99 / lim, 2), f(p99 - lim, 2))
                     }
                 )?;
             }
@@ -217,75 +224,89 @@ pub fn render(dir: &Path) -> Result<String> {
     }
     writeln!(md)?;
 
+    if let Some(t) = &step {
+        for (n, q, lim) in TARGETS {
+            if let Some(r) = find(t, n, q) {
+                writeln!(md, "{}", bound_text(t, r, n, q, lim))?;
+            }
+        }
+    }
+
     // 1. Step.
     writeln!(md, "## 1. Controller step\n")?;
     if let Some(t) = &step {
         writeln!(
             md,
-            "`dcm_controller::Tick::run` — the hard loop's whole per-tick core (states, measured graph, \
-             u_ref, link evaluation of h and its gradient in place on the packed snapshot for **all** \
-             N (N - 1) directed pairs, weights, MST, rows, clarabel QP, wheel mapping) — on a team \
-             spread over the arena as in the sweep, moving by its own controls between ticks. GP: Q \
-             readings of nearby pairs (each end within 0.5 m of where the robot is now, most samples \
-             close to it). Milliseconds.\n"
+            "`dcm_controller::Tick::run`, the hard loop's whole per-tick core: states, control \
+             points, measured graph, u_ref, then `dcm_core::step::StepPlanner::step`:\n\n\
+             - **candidates**: the measured pairs, the previous tree's edges, and the pairs \
+             closer than `candidate_range` (1.5 m) that the ranking certifies;\n\
+             - **ranking** (weight of eq. weight_gaussian and certified class) by a local GP per \
+             directed link: the exact GP of the 16 active points nearest to the link in R^4 among \
+             those whose transmitter lies within 1 m of the link's transmitter \
+             (`DenseGpLinkModel::eval_ranking`, O(16^3) per link, independent of Q);\n\
+             - **MST**, then the **exact evaluation of the tree links only**: the 2 (N - 1) \
+             directed links over the whole active set, batched through faer's blocked \
+             triangular solves on the controller's column-major copy of the snapshot \
+             (`DenseGp::exact`, 2 Q^2 flops per link);\n\
+             - when an exact class (certified or not) disagrees with the ranked one, the edges \
+             evaluated so far take their exact weights and the **tree is chosen again** (at most \
+             `tree_rounds` = 4 rounds; *rounds*, *exact links* per tick);\n\
+             - CBF rows (every connectivity row uses the exact h and gradient) and the clarabel \
+             QP, whose **pre-check** sends a tick with a row that cannot hold under the speed \
+             bound straight to the relaxed QP (one solve instead of two); wheel mapping.\n\n\
+             The snapshot is **copied into the evaluation layout once per new snapshot, after \
+             the commands are published** (`Tick::prepare`; the tick that first uses it finds \
+             the copy done): every tick here sees one snapshot identity, and *prepare* is the \
+             copy timed {} times per cell with a fresh identity (the first into fresh pages). \
+             The team is spread over the arena as in the sweep and moves by its own controls \
+             between ticks; GP: Q readings of nearby pairs (each end within 0.5 m of where the \
+             robot is now). *links* = ranking + exact verification (all rounds). The tick does not \
+             report that split, so both parts are timed again after each tick on a second copy \
+             of the snapshot: *ranking* = `eval_ranking` of the pairs the tick ranked (both \
+             directions), *exact* = the exact evaluation of the final tree's directed links, \
+             and the GFLOP/s it achieves. Milliseconds.\n",
+            ctrl::PREPARES
         )?;
         step_table(&mut md, t)?;
         writeln!(md)?;
+        prepare_table(&mut md, t)?;
     } else {
         writeln!(md, "(not run: `dcm-bench step`)\n")?;
     }
-    if let Some(t) = &dense {
+    if let (Some(t), Some(e)) = (&step, &exact) {
         writeln!(
             md,
-            "### 1a. Change 1 alone: the same `StepPlanner`, exact evaluation with Level-3 solves\n\n\
-             Every pair still evaluated exactly (identical decisions), through faer's blocked \
-             triangular solves on a column-major copy of the snapshot (`dcm_bench::proposal::DenseLinkModel`) \
-             instead of `gp_view`'s packed loops. Milliseconds.\n"
-        )?;
-        step_table(&mut md, t)?;
-        writeln!(md)?;
-    }
-    if let Some(t) = &prop {
-        writeln!(
-            md,
-            "### 1b. Prototype of the recommended dcm-core change (`dcm_bench::proposal`)\n\n\
-             Same teams, GPs and state sequences. Exact posterior (whole active set) only for the \
-             2 (N - 1) directed tree links, batched through faer's blocked triangular solves on a \
-             column-major copy of L (made once per snapshot: *load*); weights of the other \
-             candidates (measured, previous tree, closer than 1.2 m) from a 16-point local GP; the \
-             MST is recomputed while an exact class disagrees (*rounds*); a connectivity row that \
-             cannot hold under the speed bound sends the QP straight to recovery (*prechecked*). \
-             Milliseconds.\n"
+            "### 1a. What the ranking approximation buys: exact ranking\n\n\
+             The same `StepPlanner` on the same `DenseGpLinkModel`, teams, GPs and state \
+             sequences, with every candidate edge evaluated exactly (`ctrl::ExactRanking`: \
+             `eval_ranking` = the exact `eval`, `ranking_is_exact() = true`; one round, no \
+             separate verification); the pre- and post-processing of `Tick::run` replicated. \
+             *exact links* = directed links evaluated exactly per tick. Milliseconds.\n"
         )?;
         writeln!(
             md,
-            "| N | Q | ticks | p50 | p99 | max | CPU p99 | weights p50 | exact p50 | tree p50 | QP p50 | candidates | exact links | rounds | corrected | prechecked | solved / recovered / stopped | load | others |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+            "| N | Q | production p50 | p99 | exact ranking p50 | p99 | max | links p50 | exact links / tick | GFLOP/s | production speed-up p50 / p99 | exact-ranking others |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
         )?;
-        for r in 0..t.rows.len() {
+        for r in 0..e.rows.len() {
+            let (n, q) = (e.num(r, "n") as usize, e.num(r, "q") as usize);
+            let (pp50, pp99) = find(t, n, q).map_or((f64::NAN, f64::NAN), |k| {
+                (t.num(k, "total_ms_p50"), t.num(k, "total_ms_p99"))
+            });
             writeln!(
                 md,
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} / {} / {} | {} | {} |",
-                t.text(r, "n"),
-                t.text(r, "q"),
-                t.text(r, "total_ms_n"),
-                f(t.num(r, "total_ms_p50"), 2),
-                f(t.num(r, "total_ms_p99"), 2),
-                f(t.num(r, "total_ms_max"), 2),
-                f(t.num(r, "cpu_ms_p99"), 2),
-                f(t.num(r, "weights_ms_p50"), 2),
-                f(t.num(r, "exact_ms_p50"), 2),
-                f(t.num(r, "tree_ms_p50"), 3),
-                f(t.num(r, "qp_ms_p50"), 2),
-                t.text(r, "candidates"),
-                t.text(r, "exact_links"),
-                t.text(r, "rounds"),
-                t.text(r, "corrected"),
-                t.text(r, "prechecked"),
-                t.text(r, "solved"),
-                t.text(r, "recovered"),
-                t.text(r, "stopped"),
-                f(t.num(r, "load_ms"), 1),
-                t.text(r, "others_cpus"),
+                "| {n} | {q} | {} | {} | {} | {} | {} | {} | {} | {} | {}x / {}x | {} |",
+                f(pp50, 2),
+                f(pp99, 2),
+                f(e.num(r, "total_ms_p50"), 2),
+                f(e.num(r, "total_ms_p99"), 2),
+                f(e.num(r, "total_ms_max"), 2),
+                f(e.num(r, "links_ms_p50"), 2),
+                e.text(r, "exact_links"),
+                e.text(r, "exact_gflops"),
+                f(e.num(r, "total_ms_p50") / pp50, 1),
+                f(e.num(r, "total_ms_p99") / pp99, 1),
+                e.text(r, "others_cpus"),
             )?;
         }
         writeln!(md)?;
@@ -293,35 +314,39 @@ pub fn render(dir: &Path) -> Result<String> {
     if let Some(t) = &quality {
         writeln!(
             md,
-            "How close the prototype's decisions are to the exact planner's (`StepPlanner` with \
-             the exact h of every pair) on the same states (driven by the exact planner): trees \
-             with the same edges, the share of the exact tree's edges the prototype also keeps, \
-             directed tree links with exact h < 0 (each planner's own tree, both evaluated \
-             exactly), and the largest difference of the controls.\n"
+            "### 1b. Decisions: production against exact ranking\n\n\
+             Both planners on the same states (driven by the exact-ranking planner), each with \
+             its own previous tree: ticks whose trees have the same edges, the share of the \
+             exact-ranking tree's edges the production tree also has, directed tree links with \
+             exact h < 0 per tick (each planner's own tree; both evaluate their tree exactly), \
+             the largest difference of the controls, and the production planner's exact links \
+             and rounds per tick.\n"
         )?;
         writeln!(
             md,
-            "| N | Q | ticks | same tree | edge overlap | uncertified tree links / tick (exact / prototype) | max abs(du) (median over ticks) m/s |\n|---|---|---|---|---|---|---|"
+            "| N | Q | ticks | same tree | edge overlap | uncertified tree links / tick (exact ranking / production) | max abs(du) (median over ticks) m/s | production exact links / rounds |\n|---|---|---|---|---|---|---|---|"
         )?;
         for r in 0..t.rows.len() {
             writeln!(
                 md,
-                "| {} | {} | {} | {} | {}% | {} / {} | {} ({}) |",
+                "| {} | {} | {} | {} | {}% | {} / {} | {} ({}) | {} / {} |",
                 t.text(r, "n"),
                 t.text(r, "q"),
                 t.text(r, "ticks"),
                 t.text(r, "same_tree"),
                 f(100.0 * t.num(r, "edge_overlap"), 1),
                 t.text(r, "uncertified_exact"),
-                t.text(r, "uncertified_proposal"),
+                t.text(r, "uncertified_production"),
                 t.text(r, "du_max"),
                 t.text(r, "du_p50"),
+                t.text(r, "exact_links"),
+                t.text(r, "rounds"),
             )?;
         }
         writeln!(md)?;
     }
     if step.is_some() {
-        plot_step(dir, step.as_ref(), dense.as_ref(), prop.as_ref())?;
+        plot_step(dir, step.as_ref(), exact.as_ref())?;
         writeln!(
             md,
             "![step vs N](step_vs_n.png)\n\n![step vs Q](step_vs_q.png)\n\n![per stage](step_stages.png)\n"
@@ -339,11 +364,13 @@ pub fn render(dir: &Path) -> Result<String> {
              (+ alpha). *refresh*: alpha = K^-1 y after an add. *publish*: `Outbox::publish_in_place` \
              of the `ModelSnapshot` filled by ingest's `SnapshotWriter` (Q <= 2000, the snapshot's \
              capacity). *check*: the controller's `check_snapshot` of a new snapshot (O(Q^2) scan); \
-             *unpack*: the column-major copy the recommended change needs. Milliseconds.\n"
+             *copy*: the controller's copy of a new snapshot into its evaluation layout \
+             (`DenseGp::load`, what `Tick::prepare` runs after publishing; section 1 times \
+             `Tick::prepare` itself per cell). Milliseconds.\n"
         )?;
         writeln!(
             md,
-            "| Q | append+evict p50 | p99 | max | merge p50 | refresh p50 | refactorise p50 | p99 | speed-up | publish p50 | p99 | max | check p50 | unpack p50 |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+            "| Q | append+evict p50 | p99 | max | merge p50 | refresh p50 | refactorise p50 | p99 | speed-up | publish p50 | p99 | max | check p50 | copy p50 |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         )?;
         for r in 0..t.rows.len() {
             writeln!(
@@ -377,19 +404,23 @@ pub fn render(dir: &Path) -> Result<String> {
         writeln!(
             md,
             "`dcm_core::qp::solve` at `QpParams::default()` (the shipped scenario's settings: \
-             tolerance 1e-7, 50 iterations, 20 ms) on the rows of realistic ticks (Q = 1000): *solve* \
-             is what the controller calls (hard QP, then the relaxed one after a certified \
-             infeasibility); *relaxed* is the recovery QP alone; *hard* is `solve` on the ticks \
-             where the hard QP was feasible. Milliseconds.\n"
+             tolerance 1e-7, 50 iterations, 20 ms) on the rows of realistic ticks of the \
+             production planner (Q = 1000; rows rebuilt from its tree, checked against the step: \
+             *mismatches* counts ticks whose row counts, outcome or controls differ, ticks where one \
+             of the two solves hit clarabel's wall-clock time limit excepted): *solve* is \
+             what the controller calls (pre-check: a row that cannot hold under the speed bound \
+             sends it straight to the relaxed QP, *prechecked* ticks; otherwise the hard QP, then \
+             the relaxed one after a certified infeasibility); *relaxed* is the recovery QP \
+             alone; *hard* is `solve` on the ticks where the hard QP was feasible. Milliseconds.\n"
         )?;
         writeln!(
             md,
-            "| N | variables | rows (coll. / obst. / conn.) | solve p50 | p99 | max | relaxed p50 | p99 | hard p50 | p99 | outcomes (solved / recovered / infeasible / timeout / numerical) |\n|---|---|---|---|---|---|---|---|---|---|---|"
+            "| N | variables | rows (coll. / obst. / conn.) | solve p50 | p99 | max | relaxed p50 | p99 | hard p50 | p99 | outcomes (solved / recovered / infeasible / timeout / numerical) | prechecked | mismatches |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         )?;
         for r in 0..t.rows.len() {
             writeln!(
                 md,
-                "| {} | {} | {} / {} / {} | {} | {} | {} | {} | {} | {} | {} | {} / {} / {} / {} / {} |",
+                "| {} | {} | {} / {} / {} | {} | {} | {} | {} | {} | {} | {} | {} / {} / {} / {} / {} | {} | {} |",
                 t.text(r, "n"),
                 t.text(r, "vars"),
                 t.text(r, "rows_collision"),
@@ -407,6 +438,8 @@ pub fn render(dir: &Path) -> Result<String> {
                 t.text(r, "infeasible"),
                 t.text(r, "timeout"),
                 t.text(r, "numerical"),
+                t.text(r, "prechecked"),
+                t.text(r, "row_mismatches"),
             )?;
         }
         writeln!(md)?;
@@ -563,15 +596,14 @@ pub fn render(dir: &Path) -> Result<String> {
 fn step_table(md: &mut String, t: &Table) -> Result<()> {
     writeln!(
         md,
-        "| N | Q | placement | ticks | p50 | p99 | max | CPU p99 | links p50 | tree p50 | QP p50 | other p50 | solved / recovered / stopped | others |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "| N | Q | ticks | p50 | p99 | max | CPU p99 | links p50 | tree p50 | QP p50 | other p50 | candidates | exact links | rounds | ranking p50 (links) | exact p50 (links) | GFLOP/s | solved / recovered / stopped | others |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )?;
     for r in 0..t.rows.len() {
         writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} / {} / {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} ({}) | {} ({}) | {} | {} / {} / {} | {} |",
             t.text(r, "n"),
             t.text(r, "q"),
-            t.text(r, "placement").replace('_', " "),
             t.text(r, "total_ms_n"),
             f(t.num(r, "total_ms_p50"), 2),
             f(t.num(r, "total_ms_p99"), 2),
@@ -581,6 +613,14 @@ fn step_table(md: &mut String, t: &Table) -> Result<()> {
             f(t.num(r, "tree_ms_p50"), 3),
             f(t.num(r, "qp_ms_p50"), 2),
             f(t.num(r, "other_ms_p50"), 3),
+            t.text(r, "candidates"),
+            t.text(r, "exact_links"),
+            t.text(r, "rounds"),
+            f(t.num(r, "ranking_ms_p50"), 2),
+            t.text(r, "ranked_links"),
+            f(t.num(r, "exact_ms_p50"), 2),
+            t.text(r, "exact_timed_links"),
+            t.text(r, "exact_gflops"),
             t.text(r, "solved"),
             t.text(r, "recovered"),
             t.text(r, "stopped"),
@@ -590,23 +630,106 @@ fn step_table(md: &mut String, t: &Table) -> Result<()> {
     Ok(())
 }
 
-fn plot_step(
-    dir: &Path,
-    step: Option<&Table>,
-    dense: Option<&Table>,
-    prop: Option<&Table>,
-) -> Result<()> {
-    let tables: Vec<(&str, &Table, &str)> = [
-        ("current StepPlanner", step, "links_ms_p50"),
-        (
-            "change 1: Level-3 exact, same planner",
-            dense,
-            "links_ms_p50",
-        ),
-        ("changes 1+2: exact only for the tree", prop, "exact_ms_p50"),
+/// The snapshot copy (`Tick::prepare`) per Q: median and max over the cells of that Q.
+fn prepare_table(md: &mut String, t: &Table) -> Result<()> {
+    let mut qs: Vec<f64> = (0..t.rows.len()).map(|r| t.num(r, "q")).collect();
+    qs.sort_by(f64::total_cmp);
+    qs.dedup();
+    if qs.is_empty() {
+        return Ok(());
+    }
+    writeln!(
+        md,
+        "Snapshot copy into the evaluation layout (`Tick::prepare` with a new identity, once per \
+         snapshot, after publishing; {} copies per cell, all cells of a Q pooled: median of the \
+         cells' medians, largest max). Milliseconds.\n",
+        ctrl::PREPARES
+    )?;
+    writeln!(md, "| Q | prepare p50 | max |\n|---|---|---|")?;
+    for q in qs {
+        let rows: Vec<usize> = (0..t.rows.len()).filter(|&r| t.num(r, "q") == q).collect();
+        let mut p50: Vec<f64> = rows.iter().map(|&r| t.num(r, "prepare_ms_p50")).collect();
+        p50.sort_by(f64::total_cmp);
+        let max = rows
+            .iter()
+            .map(|&r| t.num(r, "prepare_ms_max"))
+            .fold(f64::NAN, f64::max);
+        writeln!(
+            md,
+            "| {q} | {} | {} |",
+            f(p50.get(p50.len() / 2).copied().unwrap_or(f64::NAN), 3),
+            f(max, 3)
+        )?;
+    }
+    writeln!(md)?;
+    Ok(())
+}
+
+/// What bounds the production step at a target cell: the stage split and the cost of the
+/// exact tree evaluation (2 Q^2 flops per directed link, 2 (N - 1) links).
+fn bound_text(t: &Table, r: usize, n: usize, q: usize, lim: f64) -> String {
+    let p99 = t.num(r, "total_ms_p99");
+    let gflops = t.num(r, "exact_gflops");
+    let links = 2 * n.saturating_sub(1);
+    let tree_gflop = ctrl::exact_flops(q) * links as f64 * 1e-9;
+    let per_tick = ctrl::exact_flops(q) * t.num(r, "exact_links") * 1e-9;
+    let floor_ms = tree_gflop / gflops * 1e3;
+    let stages = [
+        ("links", t.num(r, "links_ms_p50"), t.num(r, "links_ms_p99")),
+        ("tree", t.num(r, "tree_ms_p50"), t.num(r, "tree_ms_p99")),
+        ("QP", t.num(r, "qp_ms_p50"), t.num(r, "qp_ms_p99")),
+        ("other", t.num(r, "other_ms_p50"), t.num(r, "other_ms_p99")),
+    ];
+    let top = stages
+        .iter()
+        .max_by(|a, b| a.2.total_cmp(&b.2))
+        .map_or("-", |s| s.0);
+    let split: Vec<String> = stages
+        .iter()
+        .map(|(k, a, b)| format!("{k} {} / {}", f(*a, 2), f(*b, 2)))
+        .collect();
+    let head = if p99 <= lim {
+        format!(
+            "**N = {n}, Q = {q}**: met, p99 {} ms <= {lim} ms ({}x margin).",
+            f(p99, 2),
+            f(lim / p99, 1)
+        )
+    } else {
+        format!(
+            "**N = {n}, Q = {q}**: missed, p99 {} ms > {lim} ms: {}x, {} ms over.",
+            f(p99, 2),
+            f(p99 / lim, 2),
+            f(p99 - lim, 2)
+        )
+    };
+    format!(
+        "{head} Stages p50 / p99 (ms): {}; the largest tail is *{top}*. Of *links*, the ranking \
+         of {} directed links takes {} ms (p50, re-timed). The exact evaluation of \
+         one tree, 2 (N - 1) = {links} directed links x 2 Q^2 flops = {} GFLOP, ran at {} GFLOP/s \
+         (measured *exact* p50 {} ms), a floor of {} ms per tick for any planner that evaluates \
+         the tree exactly on one core at this throughput; the planner evaluated {} directed links \
+         exactly per tick on average ({} rounds), {} GFLOP, about {} ms at that rate.\n",
+        split.join(", "),
+        t.text(r, "ranked_links"),
+        f(t.num(r, "ranking_ms_p50"), 2),
+        f(tree_gflop, 3),
+        f(gflops, 2),
+        f(t.num(r, "exact_ms_p50"), 2),
+        f(floor_ms, 2),
+        t.text(r, "exact_links"),
+        t.text(r, "rounds"),
+        f(per_tick, 3),
+        f(per_tick / gflops * 1e3, 2),
+    )
+}
+
+fn plot_step(dir: &Path, step: Option<&Table>, exact: Option<&Table>) -> Result<()> {
+    let tables: Vec<(&str, &Table, bool)> = [
+        ("production (Tick::run)", step, true),
+        ("exact ranking (reference)", exact, false),
     ]
     .into_iter()
-    .filter_map(|(name, t, c)| t.map(|t| (name, t, c)))
+    .filter_map(|(name, t, prod)| t.map(|t| (name, t, prod)))
     .collect();
     let values = |t: &Table, key: &str| -> Vec<f64> {
         let mut v: Vec<f64> = (0..t.rows.len()).map(|r| t.num(r, key)).collect();
@@ -615,10 +738,10 @@ fn plot_step(
         v
     };
     let targets = || {
-        vec![
-            (5.0, "5 ms (N=20, Q=1000)".to_string()),
-            (50.0, "50 ms (N=100, Q=2000)".to_string()),
-        ]
+        TARGETS
+            .iter()
+            .map(|&(n, q, lim)| (lim, format!("{lim} ms (N={n}, Q={q})")))
+            .collect::<Vec<_>>()
     };
     // Step vs N, one line per Q; and vs Q, one line per N.
     for (file, x_key, line_key, x_desc, line_name) in [
@@ -658,29 +781,23 @@ fn plot_step(
                 hlines: targets(),
             });
         }
-        plot::figure(&dir.join(file), &panels, 3, (620, 460))?;
+        plot::figure(&dir.join(file), &panels, 2, (620, 460))?;
     }
     // Per stage vs N at Q = 1000 and 2000.
     let mut panels = vec![];
     for q in [1000.0, 2000.0] {
-        for (name, t, _) in &tables {
-            let stages: &[(&str, &str)] = if !name.starts_with("changes 1+2") {
-                &[
-                    ("links_ms_p50", "links"),
-                    ("tree_ms_p50", "weights + tree"),
-                    ("qp_ms_p50", "rows + QP"),
-                    ("other_ms_p50", "other"),
-                    ("total_ms_p50", "total"),
-                ]
-            } else {
-                &[
-                    ("weights_ms_p50", "local-GP weights"),
-                    ("exact_ms_p50", "exact tree links"),
-                    ("tree_ms_p50", "MST rounds"),
-                    ("qp_ms_p50", "rows + QP"),
-                    ("total_ms_p50", "total"),
-                ]
-            };
+        for (name, t, prod) in &tables {
+            let mut stages: Vec<(&str, &str)> = vec![
+                ("links_ms_p50", "links (ranking + exact)"),
+                ("tree_ms_p50", "weights + tree"),
+                ("qp_ms_p50", "rows + QP"),
+                ("other_ms_p50", "other"),
+                ("total_ms_p50", "total"),
+            ];
+            if *prod {
+                stages.push(("ranking_ms_p50", "ranking (re-timed)"));
+                stages.push(("exact_ms_p50", "exact tree links (re-timed)"));
+            }
             let rows: Vec<usize> = (0..t.rows.len()).filter(|&r| t.num(r, "q") == q).collect();
             if rows.is_empty() {
                 continue;
@@ -710,7 +827,7 @@ fn plot_step(
         }
     }
     if !panels.is_empty() {
-        plot::figure(&dir.join("step_stages.png"), &panels, 3, (620, 460))?;
+        plot::figure(&dir.join("step_stages.png"), &panels, 2, (620, 460))?;
     }
     Ok(())
 }

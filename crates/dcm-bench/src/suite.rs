@@ -31,10 +31,6 @@ impl Opts {
     }
 }
 
-fn ms(v: f64) -> String {
-    format!("{:.3}", v * 1e-3)
-}
-
 fn cols(base: &[&str], summaries: &[&str]) -> Vec<String> {
     let mut v: Vec<String> = base.iter().map(|s| (*s).to_string()).collect();
     for s in summaries {
@@ -75,24 +71,69 @@ fn base_row(r: &ctrl::CellResult) -> Vec<String> {
         format!("{:.1}", r.rows[0]),
         format!("{:.1}", r.rows[1]),
         format!("{:.1}", r.rows[2]),
+        format!("{:.1}", r.candidates),
+        format!("{:.1}", r.exact_links),
+        format!("{:.2}", r.rounds),
+        format!("{:.1}", r.exact_timed_links),
+        format!("{:.2}", r.exact_gflops),
+        format!("{:.1}", r.ranked_links),
     ];
-    for s in [&r.total, &r.total_cpu, &r.links, &r.tree, &r.qp, &r.other] {
+    for s in [
+        &r.total,
+        &r.total_cpu,
+        &r.links,
+        &r.tree,
+        &r.qp,
+        &r.other,
+        &r.exact,
+        &r.prepare,
+        &r.ranking,
+    ] {
         row.extend(ms_vals(s));
     }
     row
 }
 
-/// Benchmark 1: the controller step (current `StepPlanner` through `Tick::run`) and the
-/// two variants of the recommended change (`dense`: the same planner with the Level-3 exact
-/// evaluation; `proposal`: exact only for the tree), on the same teams and GPs. Writes
-/// `step.csv`, `dense.csv` and `proposal.csv`.
+fn print_cell(tag: &str, r: &ctrl::CellResult) {
+    println!(
+        "{tag} N={:3} Q={:4}: total p50 {:8.3} p99 {:8.3} max {:8.3} ms (cpu p99 {:8.3}) | links {:8.3} tree {:6.3} qp {:7.3} other {:6.3} ms p50 | ranking {:7.3} ms p50 ({:.0} links) exact {:7.3} ms p50 ({:.0} links, {:.1} GFLOP/s) | {:.0} candidates, {:.1} exact links, {:.2} rounds | prepare p50 {:.3} max {:.3} ms | {} ticks, others {:.2} CPUs",
+        r.n,
+        r.q,
+        r.total.p50 * 1e-3,
+        r.total.p99 * 1e-3,
+        r.total.max * 1e-3,
+        r.total_cpu.p99 * 1e-3,
+        r.links.p50 * 1e-3,
+        r.tree.p50 * 1e-3,
+        r.qp.p50 * 1e-3,
+        r.other.p50 * 1e-3,
+        r.ranking.p50 * 1e-3,
+        r.ranked_links,
+        r.exact.p50 * 1e-3,
+        r.exact_timed_links,
+        r.exact_gflops,
+        r.candidates,
+        r.exact_links,
+        r.rounds,
+        r.prepare.p50 * 1e-3,
+        r.prepare.max * 1e-3,
+        r.total.n,
+        r.others
+    );
+}
+
+/// Benchmark 1: the production controller step (`Tick::run`) and, with `compare`, the same
+/// `StepPlanner` with every candidate edge evaluated exactly, on the same teams and GPs.
+/// Before each cell waits up to `quiet` for the other CPUs to calm down (none with the quick
+/// suite). Writes `step.csv` and `exact_ranking.csv`.
 pub fn step(
     env: &Env,
     opts: &Opts,
     sizes: &[usize],
     gp_sizes: &[usize],
-    proposal: bool,
-) -> Result<(Table, Table, Table)> {
+    compare: bool,
+    quiet: std::time::Duration,
+) -> Result<(Table, Table)> {
     let budget = if opts.quick {
         CellBudget::QUICK
     } else {
@@ -112,132 +153,71 @@ pub fn step(
             "rows_collision",
             "rows_obstacle",
             "rows_connectivity",
-        ],
-        &[
-            "total_ms", "cpu_ms", "links_ms", "tree_ms", "qp_ms", "other_ms",
-        ],
-    );
-    let hdr: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut base = Table::new(&hdr);
-    let pheader = cols(
-        &[
-            "n",
-            "q",
-            "others_cpus",
-            "load_ms",
             "candidates",
             "exact_links",
             "rounds",
-            "corrected",
-            "prechecked",
-            "solved",
-            "recovered",
-            "stopped",
+            "exact_timed_links",
+            "exact_gflops",
+            "ranked_links",
         ],
         &[
             "total_ms",
             "cpu_ms",
-            "weights_ms",
-            "exact_ms",
+            "links_ms",
             "tree_ms",
             "qp_ms",
+            "other_ms",
+            "exact_ms",
+            "prepare_ms",
+            "ranking_ms",
         ],
     );
-    let phdr: Vec<&str> = pheader.iter().map(String::as_str).collect();
-    let mut prop = Table::new(&phdr);
-    let mut dense = Table::new(&hdr);
+    let hdr: Vec<&str> = header.iter().map(String::as_str).collect();
+    let mut base = Table::new(&hdr);
+    let mut exact = Table::new(&hdr);
     for &n in sizes {
         let team = scene::team(env, n, 1000 * n as u64 + 7);
         for &q in gp_sizes {
             let (mut gp, _) = scene::filled_gp(env, &team, q, 17 + q as u64)?;
             let packed = ctrl::Packed::of(&mut gp);
             drop(gp);
-            machine::wait_for_quiet(
-                0.3,
-                std::time::Duration::from_secs(if opts.quick { 0 } else { 10 }),
-            );
+            let quiet = if opts.quick {
+                std::time::Duration::ZERO
+            } else {
+                quiet
+            };
+            machine::wait_for_quiet(0.3, quiet);
             let r = ctrl::run_cell(env, &team, &packed, budget, 5 + n as u64);
-            println!(
-                "step  N={n:3} Q={q:4} ({}): total p50 {:8.3} p99 {:8.3} max {:8.3} ms (cpu p99 {:8.3}) | links {:8.3} tree {:6.3} qp {:7.3} other {:6.3} ms p50 | {} ticks, others {:.2} CPUs",
-                r.placement,
-                r.total.p50 * 1e-3,
-                r.total.p99 * 1e-3,
-                r.total.max * 1e-3,
-                r.total_cpu.p99 * 1e-3,
-                r.links.p50 * 1e-3,
-                r.tree.p50 * 1e-3,
-                r.qp.p50 * 1e-3,
-                r.other.p50 * 1e-3,
-                r.total.n,
-                r.others
-            );
-            let row = base_row(&r);
-            base.push(row);
-            if proposal {
-                let r = ctrl::run_cell_dense(env, &team, &packed, budget, 5 + n as u64);
-                println!(
-                    "dense N={n:3} Q={q:4}: total p50 {:8.3} p99 {:8.3} max {:8.3} ms (cpu p99 {:8.3}) | links {:8.3} tree {:6.3} qp {:7.3} ms p50",
-                    r.total.p50 * 1e-3,
-                    r.total.p99 * 1e-3,
-                    r.total.max * 1e-3,
-                    r.total_cpu.p99 * 1e-3,
-                    r.links.p50 * 1e-3,
-                    r.tree.p50 * 1e-3,
-                    r.qp.p50 * 1e-3,
-                );
-                dense.push(base_row(&r));
-                let p = ctrl::run_cell_proposal(env, &team, &packed, budget, 5 + n as u64);
-                println!(
-                    "prop  N={n:3} Q={q:4}: total p50 {:8.3} p99 {:8.3} max {:8.3} ms (cpu p99 {:8.3}) | weights {:7.3} exact {:7.3} tree {:6.3} qp {:7.3} ms p50 | {:.0} candidates, {:.1} exact links, {:.2} rounds",
-                    p.total.p50 * 1e-3,
-                    p.total.p99 * 1e-3,
-                    p.total.max * 1e-3,
-                    p.total_cpu.p99 * 1e-3,
-                    p.weights.p50 * 1e-3,
-                    p.exact.p50 * 1e-3,
-                    p.tree.p50 * 1e-3,
-                    p.qp.p50 * 1e-3,
-                    p.candidates,
-                    p.exact_links,
-                    p.rounds
-                );
-                let mut row = vec![
-                    n.to_string(),
-                    q.to_string(),
-                    format!("{:.2}", p.others),
-                    ms(p.load_us),
-                    format!("{:.1}", p.candidates),
-                    format!("{:.1}", p.exact_links),
-                    format!("{:.2}", p.rounds),
-                    format!("{:.2}", p.corrected),
-                    p.prechecked.to_string(),
-                    p.outcomes[0].to_string(),
-                    p.outcomes[1].to_string(),
-                    p.outcomes[2].to_string(),
-                ];
-                for s in [&p.total, &p.total_cpu, &p.weights, &p.exact, &p.tree, &p.qp] {
-                    row.extend(ms_vals(s));
-                }
-                prop.push(row);
+            print_cell("step ", &r);
+            base.push(base_row(&r));
+            if compare {
+                machine::wait_for_quiet(0.3, quiet);
+                let r = ctrl::run_cell_exact_ranking(env, &team, &packed, budget, 5 + n as u64);
+                print_cell("exact", &r);
+                exact.push(base_row(&r));
             }
             // Partial results survive an interrupted run.
             base.write_csv(&opts.path("step.csv"))?;
-            if proposal {
-                prop.write_csv(&opts.path("proposal.csv"))?;
-                dense.write_csv(&opts.path("dense.csv"))?;
+            if compare {
+                exact.write_csv(&opts.path("exact_ranking.csv"))?;
             }
         }
     }
-    Ok((base, dense, prop))
+    Ok((base, exact))
 }
 
-/// How the prototype's trees and controls compare with the exact planner's (not a timing).
-/// Writes `quality.csv`.
+/// How the production planner's trees and controls compare with the exact-ranking planner's
+/// (not a timing). Writes `quality.csv`.
 pub fn quality(env: &Env, opts: &Opts) -> Result<Table> {
     let cells: &[(usize, usize, usize)] = if opts.quick {
         &[(20, 250, 10)]
     } else {
-        &[(10, 1000, 60), (20, 1000, 60), (50, 1000, 30)]
+        &[
+            (10, 1000, 60),
+            (20, 1000, 60),
+            (50, 1000, 30),
+            (100, 2000, 20),
+        ]
     };
     let mut t = Table::new(&[
         "n",
@@ -246,24 +226,29 @@ pub fn quality(env: &Env, opts: &Opts) -> Result<Table> {
         "same_tree",
         "edge_overlap",
         "uncertified_exact",
-        "uncertified_proposal",
+        "uncertified_production",
         "du_max",
         "du_p50",
+        "exact_links",
+        "rounds",
     ]);
     for &(n, q, ticks) in cells {
         let team = scene::team(env, n, 1000 * n as u64 + 7);
         let (mut gp, _) = scene::filled_gp(env, &team, q, 17 + q as u64)?;
         let packed = ctrl::Packed::of(&mut gp);
+        drop(gp);
         let r = ctrl::quality(env, &team, &packed, ticks, 5 + n as u64);
         println!(
-            "tree  N={n:3} Q={q:4}: same tree {}/{} ticks, edge overlap {:.1}%, uncertified tree links per tick: exact {:.2}, prototype {:.2}, |du| median {:.4} max {:.4} m/s",
+            "tree  N={n:3} Q={q:4}: same tree {}/{} ticks, edge overlap {:.1}%, uncertified tree links per tick: exact ranking {:.2}, production {:.2}, |du| median {:.4} max {:.4} m/s, production {:.1} exact links, {:.2} rounds",
             r.same_tree,
             r.ticks,
             100.0 * r.edge_overlap,
             r.uncertified.0,
             r.uncertified.1,
             r.du.1,
-            r.du.0
+            r.du.0,
+            r.exact_links,
+            r.rounds
         );
         t.push(vec![
             n.to_string(),
@@ -275,6 +260,8 @@ pub fn quality(env: &Env, opts: &Opts) -> Result<Table> {
             format!("{:.2}", r.uncertified.1),
             format!("{:.4}", r.du.0),
             format!("{:.4}", r.du.1),
+            format!("{:.1}", r.exact_links),
+            format!("{:.2}", r.rounds),
         ]);
         t.write_csv(&opts.path("quality.csv"))?;
     }
@@ -361,6 +348,8 @@ pub fn qp(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
             "infeasible",
             "timeout",
             "numerical",
+            "prechecked",
+            "row_mismatches",
         ],
         &["solve_ms", "relaxed_ms", "hard_ms"],
     );
@@ -368,7 +357,7 @@ pub fn qp(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
     let mut t = Table::new(&hdr);
     qpbench::run(env, sizes, 1000, ticks, |r| {
         println!(
-            "qp    N={:3}: solve p50 {:.3} p99 {:.3} max {:.3} ms | relaxed p50 {:.3} p99 {:.3} ms | hard (feasible) p50 {:.3} ms | rows {:.0}/{:.0}/{:.0} | outcomes {:?}",
+            "qp    N={:3}: solve p50 {:.3} p99 {:.3} max {:.3} ms | relaxed p50 {:.3} p99 {:.3} ms | hard (feasible) p50 {:.3} ms | rows {:.0}/{:.0}/{:.0} | outcomes {:?}, {} prechecked, {} row mismatches",
             r.n,
             r.solve.p50 * 1e-3,
             r.solve.p99 * 1e-3,
@@ -379,7 +368,9 @@ pub fn qp(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
             r.rows[0],
             r.rows[1],
             r.rows[2],
-            r.outcomes
+            r.outcomes,
+            r.prechecked,
+            r.row_mismatches
         );
         let mut row = vec![
             r.n.to_string(),
@@ -389,6 +380,8 @@ pub fn qp(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
             format!("{:.1}", r.rows[2]),
         ];
         row.extend(r.outcomes.iter().map(|v| v.to_string()));
+        row.push(r.prechecked.to_string());
+        row.push(r.row_mismatches.to_string());
         for s in [&r.solve, &r.relaxed, &r.hard_feasible] {
             row.extend(ms_vals(s));
         }

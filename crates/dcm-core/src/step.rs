@@ -49,6 +49,12 @@ pub struct ControlParams {
     /// faster (any extended class-K function keeps the CBF condition; only its slope
     /// outside the safe set changes). Defaults to `gamma`'s default.
     pub restore_gamma: f64,
+    /// While a tree link is not certified (h < 0 in a direction), the QP's nominal controls
+    /// are zero instead of the task's: the team only restores the link (and keeps its
+    /// safety rows) until the model certifies the whole tree again. The paper's guarantee
+    /// (Proposition 1) starts from a certified tree; this keeps the task from pulling the
+    /// team apart while there is none.
+    pub hold_task_while_uncertified: bool,
 }
 
 impl ControlParams {
@@ -74,6 +80,7 @@ impl Default for ControlParams {
             candidate_range: 1.5,
             tree_rounds: 4,
             restore_gamma: 1.0,
+            hold_task_while_uncertified: false,
         }
     }
 }
@@ -113,6 +120,8 @@ pub struct StepReport {
     pub exact_links: usize,
     /// Tree / verification rounds (1 when the ranking is exact or was right).
     pub rounds: usize,
+    /// The task was held this step (`ControlParams::hold_task_while_uncertified`).
+    pub task_held: bool,
     /// Stage timings.
     pub times: StageTimes,
 }
@@ -137,6 +146,8 @@ pub struct StepPlanner {
     pending: Vec<usize>,
     pending_q: Vec<LinkQuery>,
     pending_e: Vec<LinkEval>,
+    /// Zero nominal controls (the task held while the tree is not certified).
+    held: Vec<Vec2>,
     /// Tree edges of the previous step, as adjacency (kept as candidates, see `step`).
     prev_tree: Vec<bool>,
     /// `pair_index[i * n + j]`: index into `pairs` of the ranked pair (i, j), i < j, or
@@ -161,6 +172,7 @@ impl StepPlanner {
             pending: Vec::with_capacity(n),
             pending_q: Vec::with_capacity(2 * n),
             pending_e: Vec::with_capacity(2 * n),
+            held: vec![Vec2::zeros(); n],
             prev_tree: vec![false; n * n],
             pair_index: vec![NO_PAIR; n * n],
         }
@@ -174,6 +186,12 @@ impl StepPlanner {
     /// True for an empty team.
     pub fn is_empty(&self) -> bool {
         self.n == 0
+    }
+
+    /// The CBF rows of the last step's QP (collision, obstacle, connectivity and disc
+    /// fallback rows, in that order).
+    pub fn rows(&self) -> &[CbfRow] {
+        &self.rows
     }
 
     /// The weight of eq. weight_gaussian, raised by [`UNCERTIFIED_PENALTY`] unless certified.
@@ -351,7 +369,13 @@ impl StepPlanner {
                 }
             }
         }
-        let (outcome, slack) = solve(u_ref, &self.rows, p.alpha, &p.qp, u);
+        report.task_held = p.hold_task_while_uncertified && min_h < 0.0;
+        let nominal = if report.task_held {
+            &self.held[..]
+        } else {
+            u_ref
+        };
+        let (outcome, slack) = solve(nominal, &self.rows, p.alpha, &p.qp, u);
         let t3 = Instant::now();
         report.outcome = Some(outcome);
         report.slack = slack;
@@ -558,6 +582,51 @@ mod tests {
             let d = x[0] - x[1];
             let hdot = -2.0 * d.dot(&(u[0] - u[1]));
             assert!((hdot + rg * h).abs() < 1e-5, "rg {rg}: hdot {hdot}");
+        }
+    }
+
+    #[test]
+    fn holding_the_task_leaves_only_the_restoration() {
+        // Two robots 1.1 m apart, disc 1.0 m (h < 0), the task pulls them apart. Held: the
+        // control is the minimum-norm point of the connectivity row a.u >= c, u = c a/|a|^2
+        // with a = (-2d, 2d), c = -gamma h (closed form). Not held: the task moves them.
+        let x = [Vec2::new(0.0, 0.0), Vec2::new(1.1, 0.0)];
+        let u_ref = [Vec2::new(-0.1, 0.05), Vec2::new(0.1, 0.0)];
+        let d = x[0] - x[1];
+        let h = 1.0 - d.norm_squared();
+        for hold in [true, false] {
+            let p = ControlParams {
+                hold_task_while_uncertified: hold,
+                fallback_range: 0.0,
+                ..ControlParams::default()
+            };
+            let mut planner = StepPlanner::new(2);
+            let mut u = [Vec2::zeros(); 2];
+            let mut rep = StepReport::default();
+            let mut model = DiscLinkModel { range: 1.0 };
+            planner.step(
+                &mut model,
+                &x,
+                &u_ref,
+                &[false, true, true, false],
+                &[],
+                &p,
+                &mut u,
+                &mut rep,
+            );
+            assert_eq!(rep.task_held, hold);
+            let c = -p.gamma * h;
+            let (a0, a1) = (-2.0 * d, 2.0 * d);
+            let s = c / (a0.norm_squared() + a1.norm_squared());
+            let (w0, w1) = (s * a0, s * a1);
+            let err = (u[0] - w0).norm() + (u[1] - w1).norm();
+            if hold {
+                assert!(err < 1e-5, "{u:?} vs {w0:?} {w1:?}");
+            } else {
+                assert!(err > 1e-2, "the task's controls were ignored: {u:?}");
+                // The row still holds.
+                assert!(a0.dot(&u[0]) + a1.dot(&u[1]) >= c - 1e-6);
+            }
         }
     }
 

@@ -1,23 +1,10 @@
-//! PNG plots of the report (plotters, with the bundled DejaVu Sans registered the way
-//! `dcm-sim` does it).
+//! PNG plots of the report (plotters, with the bundled font of `dcm-plot`).
 
 use std::path::Path;
-use std::sync::Once;
 
 use anyhow::{Result, anyhow};
 use plotters::coord::combinators::IntoLogRange;
 use plotters::prelude::*;
-
-static FONT: Once = Once::new();
-
-/// Registers the bundled DejaVu Sans font (plotters draws text with ab_glyph).
-fn font() {
-    FONT.call_once(|| {
-        let bytes: &'static [u8] = include_bytes!("../../dcm-sim/assets/DejaVuSans.ttf");
-        // A font that fails to load only loses the labels.
-        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
-    });
-}
 
 fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("plot: {e:?}")
@@ -204,7 +191,7 @@ where
 
 /// Draws `panels` side by side (`cols` per row) into `path`.
 pub fn figure(path: &Path, panels: &[Panel], cols: usize, panel_size: (u32, u32)) -> Result<()> {
-    font();
+    dcm_plot::register_font();
     let cols = cols.max(1);
     let rows = panels.len().div_ceil(cols).max(1);
     let root = BitMapBackend::new(

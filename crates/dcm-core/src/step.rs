@@ -55,6 +55,10 @@ pub struct ControlParams {
     /// (Proposition 1) starts from a certified tree; this keeps the task from pulling the
     /// team apart while there is none.
     pub hold_task_while_uncertified: bool,
+    /// With the hold on, the task's controls are scaled by clamp(1 + min h / hold_band, 0, 1)
+    /// (dB) instead of zeroed: a tree link just below certification slows the team, one far
+    /// below stops the task. 0: zeroed as soon as a tree link is uncertified.
+    pub hold_band: f64,
 }
 
 impl ControlParams {
@@ -81,6 +85,7 @@ impl Default for ControlParams {
             tree_rounds: 4,
             restore_gamma: 1.0,
             hold_task_while_uncertified: false,
+            hold_band: 0.0,
         }
     }
 }
@@ -371,6 +376,15 @@ impl StepPlanner {
         }
         report.task_held = p.hold_task_while_uncertified && min_h < 0.0;
         let nominal = if report.task_held {
+            // Scaled down linearly over the band below h = 0 (no band: held at once).
+            let scale = if p.hold_band > 0.0 {
+                (1.0 + min_h / p.hold_band).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            for (hd, ur) in self.held.iter_mut().zip(u_ref) {
+                *hd = scale * ur;
+            }
             &self.held[..]
         } else {
             u_ref

@@ -11,18 +11,6 @@ use dcm_core::link::{BarrierForm, GpLinkModel, LinkEval, LinkModel, LinkQuery};
 use dcm_world::RssiField;
 use plotters::prelude::*;
 use std::path::Path;
-use std::sync::Once;
-
-static FONT: Once = Once::new();
-
-/// Registers the bundled DejaVu Sans font (plotters draws text with ab_glyph).
-fn font() {
-    FONT.call_once(|| {
-        let bytes: &'static [u8] = include_bytes!("../assets/DejaVuSans.ttf");
-        // A font that fails to load only loses the labels.
-        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
-    });
-}
 
 fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("plot: {e:?}")
@@ -44,7 +32,7 @@ fn color(i: usize) -> RGBColor {
 /// Fig. numerical: D_min, lambda_2 (smooth solid, nearest dashed-looking thin) and average
 /// perturbation over time, one line per run.
 pub fn metrics(runs: &[RunResult], r_s: f64, dt: f64, path: &Path) -> Result<()> {
-    font();
+    dcm_plot::register_font();
     let root = BitMapBackend::new(path, (1500, 450)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let panels = root.split_evenly((1, 3));
@@ -153,7 +141,7 @@ fn map_chart<'a, DB: DrawingBackend + 'a>(
 /// Fig. our_simulation: trajectories on the map, start (circle) and task place (cross), and
 /// the tree maintained at the last step.
 pub fn trajectories(env: &Env, run: &RunResult, goals: &[Vec2], path: &Path) -> Result<()> {
-    font();
+    dcm_plot::register_font();
     let b = env.map.bounds();
     let w = 800u32;
     let h = ((b.max.y - b.min.y) / (b.max.x - b.min.x) * f64::from(w)) as u32 + 40;
@@ -239,7 +227,7 @@ pub fn prediction(
     tx_robot: usize,
     path: &Path,
 ) -> Result<()> {
-    font();
+    dcm_plot::register_font();
     let (Some(first), Some(last)) = (&run.gp_first, &run.gp_last) else {
         return Ok(());
     };
@@ -310,7 +298,7 @@ pub fn prediction(
 
 /// Fig. qua: mean and standard deviation per team size of D_min, lambda_2 and perturbation.
 pub fn sweep(rows: &[SweepRow], path: &Path) -> Result<()> {
-    font();
+    dcm_plot::register_font();
     let root = BitMapBackend::new(path, (1500, 450)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let panels = root.split_evenly((1, 3));

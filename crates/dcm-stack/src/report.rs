@@ -110,20 +110,11 @@ pub fn write(truth: &Path, site: &Site, out: &Path) -> Result<String> {
         goal_dist(&last.p, &goals),
     );
     std::fs::write(out.join("summary.md"), &s)?;
-    font();
+    dcm_plot::register_font();
     plot_metrics(&rows, r_s, &out.join("metrics.png"))?;
     let world = dcm_world::World::load(&site.config.world)?;
     plot_paths(&rows, &goals, &world.map, &out.join("trajectories.png"))?;
     Ok(s)
-}
-
-/// Registers the DejaVu Sans font bundled with dcm-sim (plotters draws text with ab_glyph).
-fn font() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        let bytes: &'static [u8] = include_bytes!("../../dcm-sim/assets/DejaVuSans.ttf");
-        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
-    });
 }
 
 fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {

@@ -608,9 +608,13 @@ mod tests {
         let u_ref = [Vec2::new(-0.1, 0.05), Vec2::new(0.1, 0.0)];
         let d = x[0] - x[1];
         let h = 1.0 - d.norm_squared();
-        for hold in [true, false] {
+        // A band of 10 * |h| scales the task by 1 - 0.1 = 0.9: the controls stay near the
+        // task's (checked against the unheld solution below).
+        let mut unheld = [Vec2::zeros(); 2];
+        for (hold, band) in [(true, 0.0), (false, 0.0), (true, 10.0 * h.abs())] {
             let p = ControlParams {
                 hold_task_while_uncertified: hold,
+                hold_band: band,
                 fallback_range: 0.0,
                 ..ControlParams::default()
             };
@@ -634,9 +638,15 @@ mod tests {
             let s = c / (a0.norm_squared() + a1.norm_squared());
             let (w0, w1) = (s * a0, s * a1);
             let err = (u[0] - w0).norm() + (u[1] - w1).norm();
-            if hold {
+            if hold && band > 0.0 {
+                // Scaled task 0.9 u_ref: between the held and the unheld solution, near the
+                // unheld one.
+                let to_unheld = (u[0] - unheld[0]).norm() + (u[1] - unheld[1]).norm();
+                assert!(to_unheld < 0.2 * err, "{u:?}: {to_unheld} vs {err}");
+            } else if hold {
                 assert!(err < 1e-5, "{u:?} vs {w0:?} {w1:?}");
             } else {
+                unheld = u;
                 assert!(err > 1e-2, "the task's controls were ignored: {u:?}");
                 // The row still holds.
                 assert!(a0.dot(&u[0]) + a1.dot(&u[1]) >= c - 1e-6);

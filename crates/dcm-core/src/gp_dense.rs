@@ -6,7 +6,8 @@
 //! triangular solves of the posterior (eq. h_sigma) and of its gradient (eq. gp_derivate)
 //! run as faer's blocked Level-3 solves over all queries of a batch at once; the labels
 //! y = L L^T alpha and the per-point noise diag(L L^T) - sigma_f^2 are recovered for the local
-//! approximation; the transmitter positions are indexed on a grid.
+//! approximation; the inputs are indexed by a k-d tree over R^4 whose nodes keep bounding
+//! boxes, so the search prunes subtrees by R^4 distance and by the transmitter radius.
 //!
 //! Two evaluations:
 //! - [`DenseGp::exact`]: the exact posterior over the whole active set (the same numbers as
@@ -18,7 +19,6 @@
 //!   planner uses it only to rank candidate edges (weights and certified class, eq.
 //!   weight_gaussian); see [`crate::step`].
 
-use crate::Vec2;
 use crate::gp::{GpInput, Posterior};
 use crate::gp_view::PackedGp;
 use crate::link::{BarrierForm, LinkEval, LinkModel, LinkQuery, barrier_eval, link_input};
@@ -30,9 +30,6 @@ use faer::{Mat, Par};
 
 /// Largest local subset.
 pub const MAX_LOCAL: usize = 32;
-
-/// Cells per axis of the transmitter grid.
-const GRID: usize = 32;
 
 /// Errors of [`DenseGp::load`].
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -64,12 +61,11 @@ pub struct DenseGp {
     /// k(X, x*) of one batch.
     kstar: Mat<f64>,
     tmp: Vec<f64>,
-    /// Transmitter grid: point indices sorted by cell, and each cell's start in `order`.
-    order: Vec<u32>,
-    cell_start: Vec<u32>,
-    cell_of: Vec<u32>,
-    grid_min: Vec2,
-    grid_cell: f64,
+    /// k-d tree over R^4 (see [`KdNode`]): point indices in tree order, their inputs in the
+    /// same order (contiguous leaf scans), and the nodes (root first).
+    kd_idx: Vec<u32>,
+    kd_x: Vec<GpInput>,
+    kd_nodes: Vec<KdNode>,
     generation: u64,
 }
 
@@ -89,11 +85,9 @@ impl DenseGp {
             batch: Mat::zeros(max_points, b),
             kstar: Mat::zeros(max_points, b),
             tmp: vec![0.0; max_points],
-            order: vec![0; max_points],
-            cell_start: vec![0; GRID * GRID + 1],
-            cell_of: vec![0; max_points],
-            grid_min: Vec2::zeros(),
-            grid_cell: 1.0,
+            kd_idx: Vec::with_capacity(max_points),
+            kd_x: Vec::with_capacity(max_points),
+            kd_nodes: Vec::with_capacity(kd_node_capacity(max_points)),
             generation: 0,
         }
     }
@@ -157,54 +151,64 @@ impl DenseGp {
             let col = col_ref(&self.u, i);
             self.y[i] = col[..=i].iter().zip(t.iter()).map(|(a, b)| a * b).sum();
         }
-        self.build_grid();
+        self.build_tree();
         Ok(())
     }
 
-    /// Counting sort of the points by the grid cell of their transmitter position.
-    fn build_grid(&mut self) {
+    /// Builds the k-d tree: median splits on the widest axis of each node's bounding box,
+    /// leaves of at most [`KD_LEAF`] points. No allocation (capacities set in `new`).
+    fn build_tree(&mut self) {
         let q = self.q;
-        let (mut lo, mut hi) = (Vec2::repeat(f64::INFINITY), Vec2::repeat(f64::NEG_INFINITY));
-        for p in &self.x {
-            lo = lo.inf(&Vec2::new(p[0], p[1]));
-            hi = hi.sup(&Vec2::new(p[0], p[1]));
+        self.kd_idx.clear();
+        self.kd_idx.extend(0..q as u32);
+        self.kd_nodes.clear();
+        if q > 0 {
+            self.build_node(0, q);
         }
-        if q == 0 {
-            lo = Vec2::zeros();
-            hi = Vec2::zeros();
-        }
-        self.grid_min = lo;
-        self.grid_cell = ((hi - lo).max() / GRID as f64).max(1e-6);
-        self.cell_start.fill(0);
-        for i in 0..q {
-            let c = self.cell(Vec2::new(self.x[i][0], self.x[i][1]));
-            let c = c.1 * GRID + c.0;
-            self.cell_of[i] = c as u32;
-            self.cell_start[c + 1] += 1;
-        }
-        for c in 0..GRID * GRID {
-            self.cell_start[c + 1] += self.cell_start[c];
-        }
-        let mut next = [0u32; GRID * GRID];
-        next.copy_from_slice(&self.cell_start[..GRID * GRID]);
-        for i in 0..q {
-            let c = self.cell_of[i] as usize;
-            self.order[next[c] as usize] = i as u32;
-            next[c] += 1;
+        self.kd_x.clear();
+        for &i in &self.kd_idx {
+            self.kd_x.push(self.x[i as usize]);
         }
     }
 
-    /// Grid cell (column, row) of a transmitter position, clamped to the grid.
-    fn cell(&self, p: Vec2) -> (usize, usize) {
-        let f = |v: f64, lo: f64| {
-            let k = ((v - lo) / self.grid_cell).floor();
-            if k.is_finite() {
-                (k.max(0.0) as usize).min(GRID - 1)
-            } else {
-                0
+    /// Appends the node over `kd_idx[start..end]` (and its subtree); returns its index.
+    fn build_node(&mut self, start: usize, end: usize) -> u32 {
+        let (mut lo, mut hi) = ([f64::INFINITY; 4], [f64::NEG_INFINITY; 4]);
+        for &i in &self.kd_idx[start..end] {
+            let p = &self.x[i as usize];
+            for d in 0..4 {
+                lo[d] = lo[d].min(p[d]);
+                hi[d] = hi[d].max(p[d]);
             }
-        };
-        (f(p.x, self.grid_min.x), f(p.y, self.grid_min.y))
+        }
+        let id = self.kd_nodes.len();
+        debug_assert!(id < self.kd_nodes.capacity());
+        self.kd_nodes.push(KdNode {
+            lo,
+            hi,
+            start: start as u32,
+            end: end as u32,
+            left: LEAF_NODE,
+            right: LEAF_NODE,
+        });
+        if end - start > KD_LEAF {
+            let mut dim = 0;
+            for d in 1..4 {
+                if hi[d] - lo[d] > hi[dim] - lo[dim] {
+                    dim = d;
+                }
+            }
+            let mid = start + (end - start) / 2;
+            let x = &self.x;
+            self.kd_idx[start..end].select_nth_unstable_by(mid - start, |a, b| {
+                x[*a as usize][dim].total_cmp(&x[*b as usize][dim])
+            });
+            let left = self.build_node(start, mid);
+            let right = self.build_node(mid, end);
+            self.kd_nodes[id].left = left;
+            self.kd_nodes[id].right = right;
+        }
+        id as u32
     }
 
     fn kern(&self, a: &GpInput, b: &GpInput) -> f64 {
@@ -286,45 +290,54 @@ impl DenseGp {
         if m == 0 || self.q == 0 {
             return 0;
         }
-        let mut best = [(f64::INFINITY, 0usize); MAX_LOCAL];
-        let mut len = 0usize;
-        let p = Vec2::new(xs[0], xs[1]);
-        let (c0, r0) = self.cell(p - Vec2::repeat(radius));
-        let (c1, r1) = self.cell(p + Vec2::repeat(radius));
-        let r2 = radius * radius;
-        for row in r0..=r1 {
-            for col in c0..=c1 {
-                let c = row * GRID + col;
-                let (s, e) = (self.cell_start[c] as usize, self.cell_start[c + 1] as usize);
-                for &i in &self.order[s..e] {
-                    let i = i as usize;
-                    let xi = &self.x[i];
-                    let (dx, dy) = (xi[0] - xs[0], xi[1] - xs[1]);
-                    if dx * dx + dy * dy > r2 {
-                        continue;
-                    }
-                    let d = dist2(xi, xs);
-                    let k = if len < m {
-                        len += 1;
-                        len - 1
-                    } else if d < best[m - 1].0 {
-                        m - 1
-                    } else {
-                        continue;
-                    };
-                    best[k] = (d, i);
-                    let mut k = k;
-                    while k > 0 && best[k - 1].0 > best[k].0 {
-                        best.swap(k - 1, k);
-                        k -= 1;
-                    }
-                }
-            }
+        let mut k = Knn {
+            best: [(f64::INFINITY, 0); MAX_LOCAL],
+            len: 0,
+            m,
+            r2: radius * radius,
+        };
+        if self.kd_nodes[0].tx_bound(xs) <= k.r2 {
+            self.search(0, xs, &mut k);
         }
+        let (best, len) = (k.best, k.len);
         for (o, b) in out.iter_mut().zip(&best[..len]) {
-            *o = b.1;
+            *o = self.kd_idx[b.1 as usize] as usize;
         }
         len
+    }
+
+    /// Depth-first k-d tree search below `node` (whose bounds the caller checked): the nearer
+    /// child first, subtrees pruned by their R^4 distance bound and their transmitter bound.
+    fn search(&self, node: usize, xs: &GpInput, k: &mut Knn) {
+        let n = &self.kd_nodes[node];
+        if n.left == LEAF_NODE {
+            let (s, e) = (n.start as usize, n.end as usize);
+            let mut worst = k.worst();
+            for (off, xi) in self.kd_x[s..e].iter().enumerate() {
+                // Branch-free distance; outside the transmitter radius counts as infinitely far.
+                let (d0, d1) = (xi[0] - xs[0], xi[1] - xs[1]);
+                let (d2, d3) = (xi[2] - xs[2], xi[3] - xs[3]);
+                let tx = d0 * d0 + d1 * d1;
+                let d = tx + (d2 * d2 + d3 * d3);
+                let d = if tx > k.r2 { f64::INFINITY } else { d };
+                if d < worst {
+                    k.insert(d, (s + off) as u32);
+                    worst = k.worst();
+                }
+            }
+            return;
+        }
+        let (l, r) = (n.left as usize, n.right as usize);
+        let (nl, nr) = (&self.kd_nodes[l], &self.kd_nodes[r]);
+        let (bl, br) = (nl.bound(xs), nr.bound(xs));
+        let (first, second, b2) = if bl <= br { (l, r, br) } else { (r, l, bl) };
+        let bf = bl.min(br);
+        if bf < k.worst() && self.kd_nodes[first].tx_bound(xs) <= k.r2 {
+            self.search(first, xs, k);
+        }
+        if b2 < k.worst() && self.kd_nodes[second].tx_bound(xs) <= k.r2 {
+            self.search(second, xs, k);
+        }
     }
 
     /// Posterior of the GP on the points `idx` only (at most [`MAX_LOCAL`]), each with its own
@@ -338,67 +351,72 @@ impl DenseGp {
             };
         }
         const S: usize = MAX_LOCAL;
+        // The subset's inputs, K_SS (lower triangle, column-major: a[c * S + r], r >= c),
+        // k(S, x*) and the labels.
+        let mut pts = [[0.0f64; 4]; S];
+        for (p, &i) in pts.iter_mut().zip(&idx[..m]) {
+            *p = self.x[i];
+        }
         let mut a = [0.0f64; S * S];
         let mut k = [0.0f64; S];
-        for r in 0..m {
-            let xr = &self.x[idx[r]];
-            k[r] = self.kern(xr, xs);
-            for c in 0..r {
-                a[r * S + c] = self.kern(xr, &self.x[idx[c]]);
-            }
-            a[r * S + r] = self.sf2 + self.noise[idx[r]];
-        }
-        // Cholesky of the lower triangle in place.
-        for j in 0..m {
-            let mut d = a[j * S + j];
-            for t in 0..j {
-                d -= a[j * S + t] * a[j * S + t];
-            }
-            let d = d.max(1e-12).sqrt();
-            a[j * S + j] = d;
-            for r in j + 1..m {
-                let mut s = a[r * S + j];
-                for t in 0..j {
-                    s -= a[r * S + t] * a[j * S + t];
-                }
-                a[r * S + j] = s / d;
-            }
-        }
-        let fwd = |b: &mut [f64; S]| {
-            for r in 0..m {
-                let mut s = b[r];
-                for t in 0..r {
-                    s -= a[r * S + t] * b[t];
-                }
-                b[r] = s / a[r * S + r];
-            }
-        };
-        let bwd = |b: &mut [f64; S]| {
-            for r in (0..m).rev() {
-                let mut s = b[r];
-                for t in r + 1..m {
-                    s -= a[t * S + r] * b[t];
-                }
-                b[r] = s / a[r * S + r];
-            }
-        };
         let mut w = [0.0f64; S];
-        for r in 0..m {
-            w[r] = self.y[idx[r]];
+        for c in 0..m {
+            k[c] = self.kern(&pts[c], xs);
+            w[c] = self.y[idx[c]];
+            a[c * S + c] = self.sf2 + self.noise[idx[c]];
+            for r in c + 1..m {
+                a[c * S + r] = self.kern(&pts[r], &pts[c]);
+            }
         }
-        fwd(&mut w);
-        bwd(&mut w);
+        // Right-looking Cholesky in place (column axpys, contiguous and independent).
+        for j in 0..m {
+            let d = a[j * S + j].max(1e-12).sqrt();
+            a[j * S + j] = d;
+            for v in &mut a[j * S + j + 1..j * S + m] {
+                *v /= d;
+            }
+            let (head, tail) = a.split_at_mut((j + 1) * S);
+            let colj = &head[j * S..j * S + m];
+            for c in j + 1..m {
+                let l = colj[c];
+                let colc = &mut tail[(c - j - 1) * S + c..(c - j - 1) * S + m];
+                for (x, y) in colc.iter_mut().zip(&colj[c..m]) {
+                    *x -= l * y;
+                }
+            }
+        }
+        // Forward solves L z = y and L v = k together (column-oriented).
         let mut v = k;
-        fwd(&mut v);
+        for t in 0..m {
+            let d = a[t * S + t];
+            w[t] /= d;
+            v[t] /= d;
+            let (wt, vt) = (w[t], v[t]);
+            let col = &a[t * S + t + 1..t * S + m];
+            for ((wr, vr), l) in w[t + 1..m].iter_mut().zip(&mut v[t + 1..m]).zip(col) {
+                *wr -= l * wt;
+                *vr -= l * vt;
+            }
+        }
         let ss: f64 = v[..m].iter().map(|x| x * x).sum();
+        // Backward solves L^T w = z (w = K_SS^{-1} y) and L^T beta = v (beta = K_SS^{-1} k).
         let mut beta = v;
-        bwd(&mut beta);
+        for r in (0..m).rev() {
+            let col = &a[r * S + r + 1..r * S + m];
+            let (mut sw, mut sb) = (w[r], beta[r]);
+            for ((l, wt), bt) in col.iter().zip(&w[r + 1..m]).zip(&beta[r + 1..m]) {
+                sw -= l * wt;
+                sb -= l * bt;
+            }
+            w[r] = sw / a[r * S + r];
+            beta[r] = sb / a[r * S + r];
+        }
         let mut p = Posterior {
             var: (self.sf2 - ss).max(0.0),
             ..Posterior::default()
         };
         for r in 0..m {
-            let xr = &self.x[idx[r]];
+            let xr = &pts[r];
             let wm = k[r] * w[r] * self.inv_l2;
             let wv = -2.0 * beta[r] * k[r] * self.inv_l2;
             p.mean += k[r] * w[r];
@@ -431,6 +449,91 @@ fn dist2(a: &GpInput, b: &GpInput) -> f64 {
     let d2 = a[2] - b[2];
     let d3 = a[3] - b[3];
     d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3
+}
+
+/// Most points of a k-d tree leaf.
+const KD_LEAF: usize = 16;
+
+/// `KdNode::left` of a leaf.
+const LEAF_NODE: u32 = u32::MAX;
+
+/// Nodes of a tree over `q` points: inner nodes split more than [`KD_LEAF`] points into
+/// halves, so every leaf holds at least `KD_LEAF / 2` points (or is the root).
+fn kd_node_capacity(q: usize) -> usize {
+    2 * (q / (KD_LEAF / 2) + 1)
+}
+
+/// One k-d tree node: the bounding box of its points `kd_idx[start..end]`, and its children
+/// (`LEAF_NODE` for a leaf).
+#[derive(Debug, Clone, Copy)]
+struct KdNode {
+    lo: [f64; 4],
+    hi: [f64; 4],
+    start: u32,
+    end: u32,
+    left: u32,
+    right: u32,
+}
+
+impl KdNode {
+    /// Squared R^4 distance from `x` to the box (a lower bound over its points).
+    #[inline]
+    fn bound(&self, x: &GpInput) -> f64 {
+        box_dist2(&self.lo, &self.hi, x)
+    }
+
+    /// Squared distance from the query's transmitter to the box's transmitter projection.
+    #[inline]
+    fn tx_bound(&self, x: &GpInput) -> f64 {
+        box_dist2(&self.lo[..2], &self.hi[..2], &x[..2])
+    }
+}
+
+/// Squared distance from `x` to the box [lo, hi] (per axis, 0 inside).
+#[inline]
+fn box_dist2(lo: &[f64], hi: &[f64], x: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for ((l, h), v) in lo.iter().zip(hi).zip(x) {
+        let e = (l - v).max(0.0) + (v - h).max(0.0);
+        s += e * e;
+    }
+    s
+}
+
+/// The running `m` best of a nearest-neighbour search, sorted by squared distance (tree
+/// positions).
+struct Knn {
+    best: [(f64, u32); MAX_LOCAL],
+    len: usize,
+    m: usize,
+    r2: f64,
+}
+
+impl Knn {
+    #[inline]
+    fn worst(&self) -> f64 {
+        if self.len < self.m {
+            f64::INFINITY
+        } else {
+            self.best[self.m - 1].0
+        }
+    }
+
+    /// Inserts a point closer than [`Knn::worst`].
+    #[inline]
+    fn insert(&mut self, d: f64, i: u32) {
+        let mut k = if self.len < self.m {
+            self.len += 1;
+            self.len - 1
+        } else {
+            self.m - 1
+        };
+        while k > 0 && self.best[k - 1].0 > d {
+            self.best[k] = self.best[k - 1];
+            k -= 1;
+        }
+        self.best[k] = (d, i);
+    }
 }
 
 /// Settings of the local approximation used for edge ranking.
@@ -650,6 +753,87 @@ mod tests {
             assert_eq!(len, brute.len());
             for (k, b) in brute.iter().enumerate() {
                 assert!((dist2(&gp.inputs()[idx[k]], &xs) - b.0).abs() < 1e-12);
+            }
+        }
+    }
+
+    /// A snapshot of the inputs `x` with an identity factor (only the index is used).
+    fn index_of(x: &[GpInput]) -> DenseGp {
+        let q = x.len();
+        let mut chol = vec![0.0; q * (q + 1) / 2];
+        for i in 0..q {
+            chol[i * (i + 1) / 2 + i] = 1.0;
+        }
+        let alpha = vec![0.0; q];
+        let view = PackedGp {
+            x,
+            alpha: &alpha,
+            chol: &chol,
+            sigma_f: 0.5,
+            length: 1.0,
+        };
+        let mut d = DenseGp::new(q + 3, 4);
+        d.load(&view).unwrap();
+        d
+    }
+
+    #[test]
+    fn kd_tree_holds_every_point_once_and_nearest_matches_brute_force_with_ties() {
+        // Small sets (root leaf, one split), inputs on a coarse lattice with duplicates (many
+        // equal distances), every m, several radii.
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for q in [1usize, 5, 9, 17, 120, 400] {
+            let x: Vec<GpInput> = (0..q)
+                .map(|_| {
+                    let mut p = [0.0; 4];
+                    for v in &mut p {
+                        *v = f64::from(rng.random_range(0..5u8)) * 0.5;
+                    }
+                    p
+                })
+                .collect();
+            let dense = index_of(&x);
+            let mut seen = vec![0u8; q];
+            for &i in &dense.kd_idx {
+                seen[i as usize] += 1;
+            }
+            assert!(seen.iter().all(|&c| c == 1));
+            for n in &dense.kd_nodes {
+                for k in n.start as usize..n.end as usize {
+                    assert_eq!(n.bound(&dense.kd_x[k]), 0.0);
+                    assert_eq!(dense.kd_x[k], x[dense.kd_idx[k] as usize]);
+                }
+            }
+            assert!(dense.kd_nodes.len() <= kd_node_capacity(q));
+            let mut idx = [0usize; MAX_LOCAL];
+            for t in 0..60 {
+                // Every third query sits on a data point.
+                let xs = if t % 3 == 0 {
+                    x[t % q]
+                } else {
+                    random_input(&mut rng)
+                };
+                let m = 1 + t % MAX_LOCAL;
+                let radius = [0.1, 0.5, 1.0, 3.0][t % 4];
+                let len = dense.nearest(&xs, m, radius, &mut idx);
+                let mut brute: Vec<f64> = x
+                    .iter()
+                    .filter(|p| (p[0] - xs[0]).powi(2) + (p[1] - xs[1]).powi(2) <= radius * radius)
+                    .map(|p| dist2(p, &xs))
+                    .collect();
+                brute.sort_by(f64::total_cmp);
+                brute.truncate(m);
+                assert_eq!(len, brute.len(), "q {q} t {t}");
+                let mut uniq = idx[..len].to_vec();
+                uniq.sort_unstable();
+                uniq.dedup();
+                assert_eq!(uniq.len(), len);
+                for (k, b) in brute.iter().enumerate() {
+                    assert!(
+                        (dist2(&x[idx[k]], &xs) - b).abs() < 1e-12,
+                        "q {q} t {t} k {k}"
+                    );
+                }
             }
         }
     }

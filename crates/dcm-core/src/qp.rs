@@ -126,10 +126,13 @@ pub fn solve_relaxed(
     }
 }
 
-fn settings(p: &QpParams) -> DefaultSettings<f64> {
+/// Solver settings. `fast` skips iterative refinement of the KKT solves (the dominant cost of
+/// an iteration at these sizes); the result is checked like any other, and a solve that does
+/// not end Solved / infeasible / out of time is repeated with refinement (see [`solve_once`]).
+fn settings(p: &QpParams, time_limit: f64, fast: bool) -> DefaultSettings<f64> {
     let mut s = DefaultSettingsBuilder::default()
         .max_iter(p.max_iter)
-        .time_limit(p.time_limit)
+        .time_limit(time_limit)
         .verbose(false)
         .tol_gap_abs(p.tol)
         .tol_gap_rel(p.tol)
@@ -137,6 +140,7 @@ fn settings(p: &QpParams) -> DefaultSettings<f64> {
         .build()
         .unwrap_or_default();
     s.presolve_enable = false;
+    s.iterative_refinement_enable = !fast;
     s
 }
 
@@ -235,11 +239,50 @@ fn solve_once(
     for _ in 0..n {
         cones.push(SupportedConeT::SecondOrderConeT(3));
     }
-    let Ok(mut solver) = DefaultSolver::new(&pmat, &q, &amat, &b, &cones, settings(p)) else {
-        return (QpOutcome::NumericalError, 0.0);
-    };
-    solver.solve();
-    let sol = &solver.solution;
+    let start = std::time::Instant::now();
+    let mut out = (QpOutcome::NumericalError, 0.0);
+    for fast in [true, false] {
+        let left = p.time_limit - start.elapsed().as_secs_f64();
+        if !fast && left <= 0.0 {
+            return (QpOutcome::Timeout, 0.0);
+        }
+        let Ok(mut solver) =
+            DefaultSolver::new(&pmat, &q, &amat, &b, &cones, settings(p, left, fast))
+        else {
+            return (QpOutcome::NumericalError, 0.0);
+        };
+        solver.solve();
+        let status = solver.solution.status;
+        out = accept(&solver.solution, rows, alpha, p, relaxed, nu, nz, u);
+        let settled = matches!(
+            status,
+            SolverStatus::PrimalInfeasible
+                | SolverStatus::AlmostPrimalInfeasible
+                | SolverStatus::MaxTime
+        );
+        if out.0 == QpOutcome::Solved || settled {
+            break;
+        }
+    }
+    out
+}
+
+/// The outcome of one clarabel solution, with our own check of every row and of the speed
+/// bound (tiny speed overshoots are clipped). Writes u (zero unless solved).
+#[allow(clippy::too_many_arguments)]
+fn accept(
+    sol: &clarabel::solver::DefaultSolution<f64>,
+    rows: &[CbfRow],
+    alpha: f64,
+    p: &QpParams,
+    relaxed: bool,
+    nu: usize,
+    nz: usize,
+    u: &mut [Vec2],
+) -> (QpOutcome, f64) {
+    for v in u.iter_mut() {
+        *v = Vec2::zeros();
+    }
     let outcome = match sol.status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => QpOutcome::Solved,
         SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
@@ -257,12 +300,14 @@ fn solve_once(
     let slacks: &[f64] = &sol.x[nu..nz];
     let t = slacks.iter().fold(0.0f64, |a, v| a.max(*v));
     // Check every row and the speed bound ourselves; clip tiny speed overshoots.
+    let too_fast = |ui: &Vec2| ui.norm() > alpha * (1.0 + 1e-4) + p.accept_violation;
+    if u.iter().any(too_fast) {
+        u.fill(Vec2::zeros());
+        return (QpOutcome::NumericalError, 0.0);
+    }
     for ui in u.iter_mut() {
         let s = ui.norm();
         if s > alpha {
-            if s > alpha * (1.0 + 1e-4) + p.accept_violation {
-                return (QpOutcome::NumericalError, 0.0);
-            }
             *ui *= alpha / s;
         }
     }
@@ -276,9 +321,7 @@ fn solve_once(
         };
         let scale = 1.0 + r.a_i.norm() + r.a_j.norm() + r.rhs.abs();
         if r.slack(u) + allow < -p.accept_violation * scale {
-            for v in u.iter_mut() {
-                *v = Vec2::zeros();
-            }
+            u.fill(Vec2::zeros());
             return (QpOutcome::NumericalError, 0.0);
         }
     }

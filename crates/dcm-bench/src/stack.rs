@@ -53,8 +53,19 @@ pub fn scenario_toml(s: &Scenario, name: &str, robots: &[RobotSpec]) -> String {
         s.task.gain, s.task.warmup_s
     ));
     t.push_str(&format!(
-        "[control]\ngamma = {:?}\nalpha = {:?}\nr_s = {:?}\nr_obs = {:?}\nfallback_range = {:?}\n\n",
-        c.gamma, c.alpha, c.r_s, c.r_obs, c.fallback_range
+        "[control]\ngamma = {:?}\nalpha = {:?}\nr_s = {:?}\nr_obs = {:?}\nfallback_range = {:?}\n\
+         candidate_range = {:?}\ntree_rounds = {}\nrestore_gamma = {:?}\n\
+         hold_task_while_uncertified = {}\nhold_band = {:?}\n\n",
+        c.gamma,
+        c.alpha,
+        c.r_s,
+        c.r_obs,
+        c.fallback_range,
+        c.candidate_range,
+        c.tree_rounds,
+        c.restore_gamma,
+        c.hold_task_while_uncertified,
+        c.hold_band
     ));
     t.push_str(&format!(
         "[control.qp]\nmax_iter = {}\ntime_limit = {:?}\ntol = {:?}\nslack_penalty = {:?}\naccept_violation = {:?}\n\n",

@@ -10,21 +10,6 @@ fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("plot: {e:?}")
 }
 
-const COLORS: [RGBColor; 7] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(255, 127, 14),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(23, 190, 207),
-];
-
-/// A colour of the palette.
-pub fn color(i: usize) -> RGBColor {
-    COLORS[i % COLORS.len()]
-}
-
 /// One line of a chart.
 #[derive(Debug, Clone)]
 pub struct Series {

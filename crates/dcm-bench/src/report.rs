@@ -762,7 +762,7 @@ fn plot_step(dir: &Path, step: Option<&Table>, exact: Option<&Table>) -> Result<
                         } else {
                             String::new()
                         },
-                        color: plot::color(k),
+                        color: dcm_plot::color(k),
                         width: w,
                         points: rows
                             .iter()
@@ -807,7 +807,7 @@ fn plot_step(dir: &Path, step: Option<&Table>, exact: Option<&Table>) -> Result<
                 .enumerate()
                 .map(|(k, (col, label))| Series {
                     label: (*label).to_string(),
-                    color: plot::color(k),
+                    color: dcm_plot::color(k),
                     width: 2,
                     points: rows
                         .iter()
@@ -847,37 +847,37 @@ fn plot_ingest(dir: &Path, t: &Table) -> Result<()> {
         series: vec![
             Series {
                 label: "append + evict p50 (p99 thin)".into(),
-                color: plot::color(0),
+                color: dcm_plot::color(0),
                 width: 2,
                 points: col("append_evict_ms_p50"),
             },
             Series {
                 label: String::new(),
-                color: plot::color(0),
+                color: dcm_plot::color(0),
                 width: 1,
                 points: col("append_evict_ms_p99"),
             },
             Series {
                 label: "refactorise (faer llt) p50".into(),
-                color: plot::color(1),
+                color: dcm_plot::color(1),
                 width: 2,
                 points: col("refactor_ms_p50"),
             },
             Series {
                 label: "snapshot publish p50 (p99 thin)".into(),
-                color: plot::color(2),
+                color: dcm_plot::color(2),
                 width: 2,
                 points: col("publish_ms_p50"),
             },
             Series {
                 label: String::new(),
-                color: plot::color(2),
+                color: dcm_plot::color(2),
                 width: 1,
                 points: col("publish_ms_p99"),
             },
             Series {
                 label: "alpha refresh p50".into(),
-                color: plot::color(3),
+                color: dcm_plot::color(3),
                 width: 2,
                 points: col("refresh_ms_p50"),
             },
@@ -898,19 +898,19 @@ fn plot_soak(dir: &Path, soak: &[SoakMinute]) -> Result<()> {
         series: vec![
             Series {
                 label: "p50".into(),
-                color: plot::color(0),
+                color: dcm_plot::color(0),
                 width: 2,
                 points: soak.iter().map(|m| (x(m), m.step.p50 * 1e-3)).collect(),
             },
             Series {
                 label: "p99".into(),
-                color: plot::color(1),
+                color: dcm_plot::color(1),
                 width: 2,
                 points: soak.iter().map(|m| (x(m), m.step.p99 * 1e-3)).collect(),
             },
             Series {
                 label: "max".into(),
-                color: plot::color(2),
+                color: dcm_plot::color(2),
                 width: 2,
                 points: soak.iter().map(|m| (x(m), m.step.max * 1e-3)).collect(),
             },
@@ -925,7 +925,7 @@ fn plot_soak(dir: &Path, soak: &[SoakMinute]) -> Result<()> {
         y_log: false,
         series: vec![Series {
             label: "Q".into(),
-            color: plot::color(0),
+            color: dcm_plot::color(0),
             width: 2,
             points: soak.iter().map(|m| (x(m), m.gp_size as f64)).collect(),
         }],
@@ -935,7 +935,7 @@ fn plot_soak(dir: &Path, soak: &[SoakMinute]) -> Result<()> {
     for (k, p) in soak::PROCS.iter().enumerate() {
         mem.push(Series {
             label: format!("{} VmRSS (private thin)", p.trim_start_matches("dcm-")),
-            color: plot::color(k),
+            color: dcm_plot::color(k),
             width: 2,
             points: soak
                 .iter()
@@ -944,7 +944,7 @@ fn plot_soak(dir: &Path, soak: &[SoakMinute]) -> Result<()> {
         });
         mem.push(Series {
             label: String::new(),
-            color: plot::color(k),
+            color: dcm_plot::color(k),
             width: 1,
             points: soak
                 .iter()

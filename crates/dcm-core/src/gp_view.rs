@@ -1,14 +1,13 @@
-//! Evaluation of a published GP in place: the controller reads the model snapshot that the
-//! ingest process writes to shared memory (inputs X, alpha = K^{-1} y, and the lower
-//! Cholesky factor L packed row-major: row i holds L[i][0..=i] at offset i (i + 1) / 2)
-//! without copying it. The posterior (eq. h_mu, h_sigma) and its gradient (eq. gp_derivate)
+//! A published GP borrowed in place: the model snapshot that the ingest process writes to
+//! shared memory (inputs X, alpha = K^{-1} y, and the lower Cholesky factor L packed
+//! row-major: row i holds L[i][0..=i] at offset i (i + 1) / 2), its checks, and its
+//! posterior evaluated without copying (the controller copies the snapshot into
+//! [`crate::gp_dense`] for its blocked evaluation). The posterior (eq. h_mu, h_sigma) and its gradient (eq. gp_derivate)
 //! are the same as [`crate::gp::OnlineGp::posterior_batch`]; the triangular solves run on
 //! the packed rows (forward substitution row by row, backward substitution as row axpys), so
 //! every access is contiguous.
 
 use crate::gp::{GpInput, Posterior};
-use crate::link::{BarrierForm, LinkEval, LinkModel, LinkQuery, barrier_eval, link_input};
-use crate::prior::PriorMean;
 
 /// A borrowed GP: everything needed to evaluate the posterior.
 #[derive(Debug, Clone, Copy)]
@@ -167,67 +166,6 @@ impl<'a> PackedGp<'a> {
                 }
             }
             o.dvar = dvar;
-        }
-    }
-}
-
-/// DCM's link model over a borrowed GP, with preallocated scratch.
-pub struct PackedGpLinkModel {
-    /// How h is formed.
-    pub form: BarrierForm,
-    /// Prior mean of the label and eps (see [`crate::prior`]).
-    pub prior: (PriorMean, f64),
-    inputs: Vec<GpInput>,
-    post: Vec<Posterior>,
-    scratch: Vec<f64>,
-    chunk: usize,
-}
-
-impl PackedGpLinkModel {
-    /// Scratch for up to `max_points` GP points and `chunk` queries per solve.
-    pub fn new(form: BarrierForm, max_points: usize, chunk: usize) -> Self {
-        let chunk = chunk.max(1);
-        Self {
-            form,
-            prior: (PriorMean::None, 0.0),
-            inputs: Vec::with_capacity(chunk),
-            post: vec![Posterior::default(); chunk],
-            scratch: vec![0.0; max_points * chunk],
-            chunk,
-        }
-    }
-
-    /// Uses a prior mean (with the eps it is relative to); it must be the one the ingest
-    /// process subtracted from the labels.
-    pub fn with_prior(mut self, prior: PriorMean, eps: f64) -> Self {
-        self.prior = (prior, eps);
-        self
-    }
-
-    /// A [`LinkModel`] for one step over `gp`.
-    pub fn bind<'m, 'a>(&'m mut self, gp: PackedGp<'a>) -> BoundPackedModel<'m, 'a> {
-        BoundPackedModel { model: self, gp }
-    }
-}
-
-/// [`PackedGpLinkModel`] bound to one snapshot.
-pub struct BoundPackedModel<'m, 'a> {
-    model: &'m mut PackedGpLinkModel,
-    gp: PackedGp<'a>,
-}
-
-impl LinkModel for BoundPackedModel<'_, '_> {
-    fn eval(&mut self, queries: &[LinkQuery], out: &mut [LinkEval]) {
-        let m = &mut *self.model;
-        let chunk = m.chunk;
-        for (qc, oc) in queries.chunks(chunk).zip(out.chunks_mut(chunk)) {
-            m.inputs.clear();
-            m.inputs.extend(qc.iter().map(|q| link_input(q.tx, q.rx)));
-            let post = &mut m.post[..qc.len()];
-            self.gp.posterior_batch(&m.inputs, &mut m.scratch, post);
-            for ((o, p), q) in oc.iter_mut().zip(post.iter()).zip(qc) {
-                *o = barrier_eval(&m.form, &m.prior, q, p);
-            }
         }
     }
 }

@@ -3,7 +3,7 @@
 //! (licence in `assets/DejaVuSans.LICENSE`) is bundled so a plot renders the same on a
 //! machine without system fonts.
 
-use plotters::style::FontStyle;
+use plotters::style::{FontStyle, RGBColor};
 use std::sync::Once;
 
 static FONT: Once = Once::new();
@@ -17,6 +17,22 @@ pub fn register_font() {
     FONT.call_once(|| {
         let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, DEJAVU_SANS);
     });
+}
+
+/// The reports' series palette (matplotlib's "tab10" order).
+pub const PALETTE: [RGBColor; 7] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(23, 190, 207),
+];
+
+/// Colour of series `i` (the palette repeats).
+pub fn color(i: usize) -> RGBColor {
+    PALETTE[i % PALETTE.len()]
 }
 
 #[cfg(test)]

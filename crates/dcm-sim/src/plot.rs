@@ -8,25 +8,13 @@ use anyhow::{Result, anyhow};
 use dcm_core::Vec2;
 use dcm_core::gp::OnlineGp;
 use dcm_core::link::{BarrierForm, GpLinkModel, LinkEval, LinkModel, LinkQuery};
+use dcm_plot::color;
 use dcm_world::RssiField;
 use plotters::prelude::*;
 use std::path::Path;
 
 fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("plot: {e:?}")
-}
-
-const COLORS: [RGBColor; 6] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(255, 127, 14),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-];
-
-fn color(i: usize) -> RGBColor {
-    COLORS[i % COLORS.len()]
 }
 
 /// Fig. numerical: D_min, lambda_2 (smooth solid, nearest dashed-looking thin) and average

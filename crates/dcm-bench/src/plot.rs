@@ -209,7 +209,7 @@ mod tests {
             y_log: true,
             series: vec![Series {
                 label: "a".into(),
-                color: color(0),
+                color: dcm_plot::color(0),
                 width: 2,
                 points: vec![(1.0, 2.0), (10.0, 30.0), (100.0, f64::NAN)],
             }],

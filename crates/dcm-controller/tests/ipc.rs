@@ -160,6 +160,13 @@ fn library_loop_runs_at_rate_stops_on_stale_states_keeps_the_model_and_shuts_dow
     let t0 = Instant::now();
     let mut last_state = 0;
     while t0.elapsed() < Duration::from_millis(2000) {
+        // iceoryx2 hands its history (the one model sample) to a subscriber that connected
+        // after the publish only when the publisher updates its connections; ingest does so
+        // by publishing periodically, this test by updating them (the controller thread
+        // creates its ports concurrently with the first publish).
+        if let Some(m) = model.as_ref() {
+            m.update_connections().unwrap();
+        }
         last_state = publish_states(&mut states, &starts);
         drain(&mut commands, &mut got);
         std::thread::sleep(Duration::from_millis(20));
@@ -190,8 +197,10 @@ fn library_loop_runs_at_rate_stops_on_stale_states_keeps_the_model_and_shuts_dow
         .collect();
     println!("gaps (ms): {gaps:?}");
     assert!((18..=22).contains(&window.len()), "{}", window.len());
+    // The rate, not latency: a drifting or double-ticking pacer is off by a period; a
+    // loaded test machine delays single ticks by a few ms (measured up to 52.6 ms mean).
     assert!(
-        (span * 1e-6 - 50.0).abs() < 2.0,
+        (span * 1e-6 - 50.0).abs() < 5.0,
         "mean period {} ms",
         span * 1e-6
     );

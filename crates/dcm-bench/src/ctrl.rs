@@ -127,6 +127,9 @@ pub struct CellResult {
     pub ranking: Summary,
     /// Mean directed links in `ranking` per tick.
     pub ranked_links: f64,
+    /// Mean directed links the tick itself ranked afresh (the amortized ranking,
+    /// `control.ranking_budget`; the others carried their last ranking).
+    pub tick_ranked_links: f64,
     /// Achieved GFLOP/s of the exact evaluation: [`exact_flops`] x links / time, over all
     /// ticks.
     pub exact_gflops: f64,
@@ -147,6 +150,7 @@ pub fn setup(env: &Env, team: &Team, max_gp_points: usize) -> ControllerSetup {
         goals: team.goals.clone(),
         obstacles: env.obstacles.clone(),
         eps: s.data.eps,
+        evaluation: s.evaluation,
         prior: GpPrior {
             sigma_f: s.gp.sigma_f,
             length: s.gp.length,
@@ -174,7 +178,8 @@ pub fn link_model(setup: &ControllerSetup, packed: &Packed) -> DenseGpLinkModel 
         setup.max_gp_points.max(1),
         setup.link_chunk(),
     )
-    .with_prior(setup.prior.mean, setup.eps);
+    .with_prior(setup.prior.mean, setup.eps)
+    .with_evaluation(setup.evaluation);
     m.gp.load(&packed.view())
         .expect("the layout is sized for the snapshot");
     m
@@ -275,6 +280,7 @@ struct Sample {
     exact_timed_links: usize,
     ranking_us: f64,
     ranked_links: usize,
+    tick_ranked: usize,
 }
 
 fn class(outcome: Option<QpOutcome>, stopped: bool) -> usize {
@@ -306,6 +312,7 @@ fn drive(
         (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
     let mut ranking = vec![];
     let mut ranked = 0.0;
+    let mut tick_ranked = 0.0;
     let mut outcomes = [0usize; 3];
     let mut rows = [0.0f64; 3];
     let (mut cand, mut exl, mut rounds, mut timed) = (0.0, 0.0, 0.0, 0.0);
@@ -351,6 +358,7 @@ fn drive(
             exact.push(s.exact_us);
             ranking.push(s.ranking_us);
             ranked += s.ranked_links as f64;
+            tick_ranked += s.tick_ranked as f64;
             outcomes[s.class] += 1;
             for (r, c) in rows.iter_mut().zip(s.rows) {
                 *r += c as f64;
@@ -390,6 +398,7 @@ fn drive(
         exact_timed_links: timed / m,
         ranking: Summary::of(&ranking),
         ranked_links: ranked / m,
+        tick_ranked_links: tick_ranked / m,
         exact_gflops: if exact_s > 0.0 {
             exact_flops(q) * timed / exact_s * 1e-9
         } else {
@@ -456,7 +465,8 @@ pub fn run_cell(
     }
     // Every tick sees the identity of the last copy: no reload inside the ticks.
     let model = model_ref(PREPARES as u64);
-    // The exact evaluation of the final tree, timed outside the tick on a second copy.
+    // The rows' evaluation of the final tree (`eval`: the conservative bound, or the exact
+    // posterior with `evaluation.row_points = 0`), timed outside the tick on a second copy.
     let mut probe = link_model(&setup, packed);
     let mut pq: Vec<LinkQuery> = Vec::with_capacity(2 * n);
     let mut pe: Vec<LinkEval> = Vec::with_capacity(2 * n);
@@ -465,7 +475,7 @@ pub fn run_cell(
     let mut prev_tree = vec![false; n * n];
     let range2 = setup.control.candidate_range.powi(2);
     let mut samples = Vec::with_capacity(n * n);
-    drive(
+    let mut result = drive(
         env,
         team,
         q,
@@ -564,9 +574,15 @@ pub fn run_cell(
                 exact_timed_links: pq.len(),
                 ranking_us,
                 ranked_links: rq.len(),
+                tick_ranked: rep.ranked_links,
             }
         },
-    )
+    );
+    if setup.evaluation.row_points > 0 {
+        // The rows' bound is O(Q) + O(m^3) per link: no 2 Q^2-flop throughput to report.
+        result.exact_gflops = f64::NAN;
+    }
+    result
 }
 
 /// The measured graph (both readings >= eps) and u_ref, as `Tick::run` forms them.
@@ -603,6 +619,8 @@ pub fn run_cell_exact_ranking(
     let q = packed.x.len();
     let setup = setup(env, team, q.max(1));
     let mut model = link_model(&setup, packed);
+    // The all-exact reference: rows from the exact posterior too.
+    model.local.row_points = 0;
     let mut prep = vec![];
     for _ in 0..PREPARES {
         let t = Instant::now();
@@ -664,6 +682,7 @@ pub fn run_cell_exact_ranking(
                 exact_timed_links: m.links,
                 ranking_us: m.secs * 1e6,
                 ranked_links: m.links,
+                tick_ranked: m.links,
             }
         },
     );
@@ -710,6 +729,8 @@ pub fn quality(env: &Env, team: &Team, packed: &Packed, ticks: usize, seed: u64)
     let setup = setup(env, team, packed.x.len().max(1));
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut model = link_model(&setup, packed);
+    let mut exact_model = link_model(&setup, packed);
+    exact_model.local.row_points = 0;
     let (mut reference, mut production) = (StepPlanner::new(n), StepPlanner::new(n));
     let (mut rep_e, mut rep_p) = (StepReport::default(), StepReport::default());
     let mut x = team.x.clone();
@@ -730,7 +751,7 @@ pub fn quality(env: &Env, team: &Team, packed: &Packed, ticks: usize, seed: u64)
         scene::readings(env, &x, &mut rng, &mut reads);
         plan_inputs(env, team, &x, &reads, &mut measured, &mut u_ref);
         reference.step(
-            &mut ExactRanking::new(&mut model),
+            &mut ExactRanking::new(&mut exact_model),
             &x,
             &u_ref,
             &measured,

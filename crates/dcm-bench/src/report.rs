@@ -244,15 +244,19 @@ pub fn render(dir: &Path) -> Result<String> {
              - **ranking** (weight of eq. weight_gaussian and certified class) by a local GP per \
              directed link: the exact GP of the 16 active points nearest to the link in R^4 among \
              those whose transmitter lies within 1 m of the link's transmitter \
-             (`DenseGpLinkModel::eval_ranking`, O(16^3) per link, independent of Q);\n\
-             - **MST**, then the **exact evaluation of the tree links only**: the 2 (N - 1) \
-             directed links over the whole active set, batched through faer's blocked \
-             triangular solves on the controller's column-major copy of the snapshot \
-             (`DenseGp::exact`, 2 Q^2 flops per link);\n\
-             - when an exact class (certified or not) disagrees with the ranked one, the edges \
-             evaluated so far take their exact weights and the **tree is chosen again** (at most \
-             `tree_rounds` = 4 rounds; *rounds*, *exact links* per tick);\n\
-             - CBF rows (every connectivity row uses the exact h and gradient) and the clarabel \
+             (`DenseGpLinkModel::eval_ranking`, O(16^3) per link, independent of Q), \
+             **amortized**: new candidates at once, the others round-robin, at most \
+             `ranking_budget` = 256 directed links per tick, carried to the current positions \
+             to first order in between (*ranked per tick*);\n\
+             - **MST**, then the **rows' evaluation of the tree links only** (`eval`): a \
+             conservative bound of the exact barrier, h_bound <= h (`DenseGp::bound`: the exact \
+             posterior mean over the whole active set, O(Q), with the variance of the exact GP on \
+             the 32 active points nearest in R^4, which is never below the exact variance);\n\
+             - when a row's class (certified or not) disagrees with the ranked one, the edges \
+             evaluated so far take their row weights and the **tree is chosen again** (at most \
+             `tree_rounds` = 4 rounds; *rounds*, *exact links* = directed links evaluated for \
+             rows per tick);\n\
+             - CBF rows (every connectivity row uses the bound's h and gradient) and the clarabel \
              QP, whose **pre-check** sends a tick with a row that cannot hold under the speed \
              bound straight to the relaxed QP (one solve instead of two); wheel mapping.\n\n\
              The snapshot is **copied into the evaluation layout once per new snapshot, after \
@@ -261,11 +265,12 @@ pub fn render(dir: &Path) -> Result<String> {
              copy timed {} times per cell with a fresh identity (the first into fresh pages). \
              The team is spread over the arena as in the sweep and moves by its own controls \
              between ticks; GP: Q readings of nearby pairs (each end within 0.5 m of where the \
-             robot is now). *links* = ranking + exact verification (all rounds). The tick does not \
+             robot is now). *links* = ranking + rows (all rounds). The tick does not \
              report that split, so both parts are timed again after each tick on a second copy \
-             of the snapshot: *ranking* = `eval_ranking` of the pairs the tick ranked (both \
-             directions), *exact* = the exact evaluation of the final tree's directed links, \
-             and the GFLOP/s it achieves. Milliseconds.\n",
+             of the snapshot: *ranking every candidate* = `eval_ranking` of all the pairs the \
+             tick could rank (both directions; the cost without the budget), *rows* = `eval` of \
+             the final tree's directed links. GFLOP/s applies to exact rows only. \
+             Milliseconds.\n",
             ctrl::PREPARES
         )?;
         step_table(&mut md, t)?;
@@ -277,12 +282,13 @@ pub fn render(dir: &Path) -> Result<String> {
     if let (Some(t), Some(e)) = (&step, &exact) {
         writeln!(
             md,
-            "### 1a. What the ranking approximation buys: exact ranking\n\n\
-             The same `StepPlanner` on the same `DenseGpLinkModel`, teams, GPs and state \
-             sequences, with every candidate edge evaluated exactly (`ctrl::ExactRanking`: \
-             `eval_ranking` = the exact `eval`, `ranking_is_exact() = true`; one round, no \
-             separate verification); the pre- and post-processing of `Tick::run` replicated. \
-             *exact links* = directed links evaluated exactly per tick. Milliseconds.\n"
+            "### 1a. What the approximations buy: everything exact\n\n\
+             The same `StepPlanner` on the same snapshot layout, teams, GPs and state \
+             sequences, with every candidate edge evaluated exactly (`ctrl::ExactRanking` over \
+             exact rows, `evaluation.row_points = 0`: `eval_ranking` = the exact `eval`, \
+             `ranking_is_exact() = true`; one round, no separate verification, no budget); the \
+             pre- and post-processing of `Tick::run` replicated. *exact links* = directed links \
+             evaluated exactly per tick. Milliseconds.\n"
         )?;
         writeln!(
             md,
@@ -596,12 +602,12 @@ pub fn render(dir: &Path) -> Result<String> {
 fn step_table(md: &mut String, t: &Table) -> Result<()> {
     writeln!(
         md,
-        "| N | Q | ticks | p50 | p99 | max | CPU p99 | links p50 | tree p50 | QP p50 | other p50 | candidates | exact links | rounds | ranking p50 (links) | exact p50 (links) | GFLOP/s | solved / recovered / stopped | others |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "| N | Q | ticks | p50 | p99 | max | CPU p99 | links p50 | tree p50 | QP p50 | other p50 | candidates | exact links | rounds | ranked per tick | ranking every candidate p50 (links) | rows p50 (links) | GFLOP/s | solved / recovered / stopped | others |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )?;
     for r in 0..t.rows.len() {
         writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} ({}) | {} ({}) | {} | {} / {} / {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} ({}) | {} ({}) | {} | {} / {} / {} | {} |",
             t.text(r, "n"),
             t.text(r, "q"),
             t.text(r, "total_ms_n"),
@@ -616,6 +622,7 @@ fn step_table(md: &mut String, t: &Table) -> Result<()> {
             t.text(r, "candidates"),
             t.text(r, "exact_links"),
             t.text(r, "rounds"),
+            t.text(r, "tick_ranked_links"),
             f(t.num(r, "ranking_ms_p50"), 2),
             t.text(r, "ranked_links"),
             f(t.num(r, "exact_ms_p50"), 2),
@@ -665,15 +672,11 @@ fn prepare_table(md: &mut String, t: &Table) -> Result<()> {
     Ok(())
 }
 
-/// What bounds the production step at a target cell: the stage split and the cost of the
-/// exact tree evaluation (2 Q^2 flops per directed link, 2 (N - 1) links).
+/// What bounds the production step at a target cell: the stage split, the amortized
+/// ranking and the rows' evaluation of the tree.
 fn bound_text(t: &Table, r: usize, n: usize, q: usize, lim: f64) -> String {
     let p99 = t.num(r, "total_ms_p99");
-    let gflops = t.num(r, "exact_gflops");
-    let links = 2 * n.saturating_sub(1);
-    let tree_gflop = ctrl::exact_flops(q) * links as f64 * 1e-9;
-    let per_tick = ctrl::exact_flops(q) * t.num(r, "exact_links") * 1e-9;
-    let floor_ms = tree_gflop / gflops * 1e3;
+    let links = t.num(r, "exact_timed_links");
     let stages = [
         ("links", t.num(r, "links_ms_p50"), t.num(r, "links_ms_p99")),
         ("tree", t.num(r, "tree_ms_p50"), t.num(r, "tree_ms_p99")),
@@ -702,24 +705,24 @@ fn bound_text(t: &Table, r: usize, n: usize, q: usize, lim: f64) -> String {
             f(p99 - lim, 2)
         )
     };
+    let ranked = t.num(r, "ranked_links");
+    let per_link = t.num(r, "ranking_ms_p50") / ranked.max(1.0);
     format!(
-        "{head} Stages p50 / p99 (ms): {}; the largest tail is *{top}*. Of *links*, the ranking \
-         of {} directed links takes {} ms (p50, re-timed). The exact evaluation of \
-         one tree, 2 (N - 1) = {links} directed links x 2 Q^2 flops = {} GFLOP, ran at {} GFLOP/s \
-         (measured *exact* p50 {} ms), a floor of {} ms per tick for any planner that evaluates \
-         the tree exactly on one core at this throughput; the planner evaluated {} directed links \
-         exactly per tick on average ({} rounds), {} GFLOP, about {} ms at that rate.\n",
+        "{head} Stages p50 / p99 (ms): {}; the largest tail is *{top}*. The tick ranked {} \
+         directed links afresh on average (of {} candidates' links; ranking them all takes {} ms \
+         p50, re-timed, {} us per link); the rows' bound of the final tree, {} directed links, \
+         takes {} ms p50 ({} us per link: the exact mean is O(Q), the subset variance \
+         O(m^3)); {} directed links per tick were evaluated for rows ({} rounds).\n",
         split.join(", "),
+        t.text(r, "tick_ranked_links"),
         t.text(r, "ranked_links"),
         f(t.num(r, "ranking_ms_p50"), 2),
-        f(tree_gflop, 3),
-        f(gflops, 2),
+        f(per_link * 1e3, 1),
+        f(links, 0),
         f(t.num(r, "exact_ms_p50"), 2),
-        f(floor_ms, 2),
+        f(t.num(r, "exact_ms_p50") / links.max(1.0) * 1e3, 1),
         t.text(r, "exact_links"),
         t.text(r, "rounds"),
-        f(per_tick, 3),
-        f(per_tick / gflops * 1e3, 2),
     )
 }
 

@@ -77,6 +77,7 @@ fn base_row(r: &ctrl::CellResult) -> Vec<String> {
         format!("{:.1}", r.exact_timed_links),
         format!("{:.2}", r.exact_gflops),
         format!("{:.1}", r.ranked_links),
+        format!("{:.1}", r.tick_ranked_links),
     ];
     for s in [
         &r.total,
@@ -96,7 +97,7 @@ fn base_row(r: &ctrl::CellResult) -> Vec<String> {
 
 fn print_cell(tag: &str, r: &ctrl::CellResult) {
     println!(
-        "{tag} N={:3} Q={:4}: total p50 {:8.3} p99 {:8.3} max {:8.3} ms (cpu p99 {:8.3}) | links {:8.3} tree {:6.3} qp {:7.3} other {:6.3} ms p50 | ranking {:7.3} ms p50 ({:.0} links) exact {:7.3} ms p50 ({:.0} links, {:.1} GFLOP/s) | {:.0} candidates, {:.1} exact links, {:.2} rounds | prepare p50 {:.3} max {:.3} ms | {} ticks, others {:.2} CPUs",
+        "{tag} N={:3} Q={:4}: total p50 {:8.3} p99 {:8.3} max {:8.3} ms (cpu p99 {:8.3}) | links {:8.3} tree {:6.3} qp {:7.3} other {:6.3} ms p50 | ranking {:7.3} ms p50 ({:.0} links; {:.0} per tick) rows {:7.3} ms p50 ({:.0} links, {:.1} GFLOP/s) | {:.0} candidates, {:.1} exact links, {:.2} rounds | prepare p50 {:.3} max {:.3} ms | {} ticks, others {:.2} CPUs",
         r.n,
         r.q,
         r.total.p50 * 1e-3,
@@ -109,6 +110,7 @@ fn print_cell(tag: &str, r: &ctrl::CellResult) {
         r.other.p50 * 1e-3,
         r.ranking.p50 * 1e-3,
         r.ranked_links,
+        r.tick_ranked_links,
         r.exact.p50 * 1e-3,
         r.exact_timed_links,
         r.exact_gflops,
@@ -159,6 +161,7 @@ pub fn step(
             "exact_timed_links",
             "exact_gflops",
             "ranked_links",
+            "tick_ranked_links",
         ],
         &[
             "total_ms",

@@ -4,6 +4,7 @@
 
 use dcm_config::Site;
 use dcm_core::Vec2;
+use dcm_core::gp_dense::LocalParams;
 use dcm_core::link::BarrierForm;
 use dcm_core::prior::PriorMean;
 use dcm_core::step::ControlParams;
@@ -113,6 +114,9 @@ pub struct ControllerSetup {
     pub eps: f64,
     /// GP settings the snapshot does not carry.
     pub prior: GpPrior,
+    /// How the snapshot is evaluated: ranking local GPs and the rows' bound (scenario
+    /// `[evaluation]`).
+    pub evaluation: LocalParams,
     /// Khepera IV drive constants (`DriveParams::default()`).
     pub drive: DriveParams,
     /// Clocks.
@@ -276,6 +280,7 @@ impl ControllerSetup {
                 form: s.barrier,
                 mean: s.data.prior,
             },
+            evaluation: s.evaluation,
             drive: DriveParams::default(),
             timing: Timing {
                 period_ns,

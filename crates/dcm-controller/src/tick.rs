@@ -275,7 +275,8 @@ impl Tick {
             obstacles: setup.obstacles.clone(),
             planner: StepPlanner::new(n),
             gp: DenseGpLinkModel::new(setup.prior.form, setup.max_gp_points, setup.link_chunk())
-                .with_prior(setup.prior.mean, setup.eps),
+                .with_prior(setup.prior.mean, setup.eps)
+                .with_evaluation(setup.evaluation),
             loaded: None,
             disc: DiscLinkModel { range },
             poses: vec![Pose::default(); n],
@@ -297,6 +298,11 @@ impl Tick {
     /// Counters since start.
     pub fn counters(&self) -> &TickCounters {
         &self.counters
+    }
+
+    /// The CBF rows of the last step that ran (tests, diagnostics).
+    pub fn planner_rows(&self) -> &[dcm_core::cbf::CbfRow] {
+        self.planner.rows()
     }
 
     /// The planner's report of the last step that ran.
@@ -333,6 +339,12 @@ impl Tick {
         };
         match self.gp.gp.load(&gp) {
             Ok(()) => {
+                // From no snapshot (the prior) to a learned one, or back: the carried
+                // rankings belong to another model; rank every candidate afresh once.
+                let had_model = matches!(self.loaded, Some(Some(_)));
+                if had_model != id.is_some() {
+                    self.planner.invalidate_ranking();
+                }
                 self.gp.form = form;
                 self.loaded = Some(id);
                 true

@@ -2,7 +2,8 @@
 //! dcm-core's `StepPlanner` whose exact link evaluation (every connectivity row) comes from
 //! the *online* GP (`GpLinkModel`, not the snapshot layout the controller evaluates), control
 //! points and wheel commands computed by hand. Only the ranking of candidate edges (an
-//! approximation by design, see dcm_core::gp_dense) is the controller's own.
+//! approximation by design, see dcm_core::gp_dense) is the controller's own. With the
+//! default conservative rows, every tree link's h is at most the oracle's exact h.
 
 mod common;
 
@@ -150,7 +151,10 @@ fn table() -> ReadingTable {
 
 #[test]
 fn dcm_commands_equal_the_planner_on_the_online_gp() {
-    let s = setup(Method::Dcm);
+    // Rows from the exact posterior (evaluation.row_points = 0), so the oracle's exact online
+    // GP must give the same commands; the default bound is checked below.
+    let mut s = setup(Method::Dcm);
+    s.evaluation.row_points = 0;
     let mut gp = trained_gp();
     let snap = snapshot_of(&mut gp, 1, NOW - 30_000_000);
     let mut slot = ModelSlot::<Box<ModelSnapshot>>::new(EPS, MAX_GP_POINTS);
@@ -533,4 +537,62 @@ fn gain_changes_only_to_valid_values() {
     assert!(!tick.set_gain(f64::NAN));
     assert!(!tick.set_gain(0.0));
     assert_eq!(tick.gain(), 0.5);
+}
+
+#[test]
+fn bound_rows_are_below_the_exact_barrier_and_the_commands_satisfy_them() {
+    let s = setup(Method::Dcm);
+    assert!(
+        s.evaluation.row_points > 0,
+        "the default rows are the bound"
+    );
+    let mut gp = trained_gp();
+    let snap = snapshot_of(&mut gp, 1, NOW - 30_000_000);
+    let mut slot = ModelSlot::<Box<ModelSnapshot>>::new(EPS, MAX_GP_POINTS);
+    assert!(matches!(slot.offer(snap), Offer::Accepted { .. }));
+    let readings = table();
+    let states = states(NOW - 10_000_000);
+    let mut tick = Tick::new(&s);
+    let mut out = TickOutput::new(&s.ids);
+    let mut exact = GpLinkModel::new(gp.clone(), FORM, 6).with_prior(PriorMean::None, EPS);
+    let input = TickInput {
+        now_ns: NOW,
+        started: Instant::now(),
+        states: Some(&states),
+        model: slot.view(),
+        readings: &readings,
+        goals: &s.goals,
+    };
+    tick.run(&input, &mut out);
+    let (x, _) = Oracle::points(&states);
+    let r = tick.report();
+    assert_eq!(r.tree.len(), 2);
+    let mut gap = 0.0f64;
+    for (e, &(hab, hba)) in r.tree.iter().zip(&r.tree_h) {
+        let q = [
+            LinkQuery {
+                tx: x[e.a],
+                rx: x[e.b],
+            },
+            LinkQuery {
+                tx: x[e.b],
+                rx: x[e.a],
+            },
+        ];
+        let mut ev = [LinkEval::default(); 2];
+        exact.eval(&q, &mut ev);
+        assert!(
+            hab <= ev[0].h + 1e-9 && hba <= ev[1].h + 1e-9,
+            "{hab} {hba} vs {ev:?}"
+        );
+        gap = gap.max(ev[0].h - hab).max(ev[1].h - hba);
+    }
+    assert!(
+        gap < 2.0,
+        "the bound is far below the exact barrier: {gap} dB"
+    );
+    // The controls satisfy every row the planner built (from the bound) to the QP tolerance.
+    for row in tick.planner_rows() {
+        assert!(row.slack(&out.u) >= -1e-6, "{row:?}");
+    }
 }

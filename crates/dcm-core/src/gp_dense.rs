@@ -428,6 +428,36 @@ impl DenseGp {
         p
     }
 
+    /// The exact posterior mean over the whole active set and its gradient (eq. h_mu,
+    /// gp_derivate): mu = k(X, x*)^T alpha, O(Q), no solve.
+    pub fn exact_mean(&self, xs: &GpInput) -> (f64, [f64; 4]) {
+        let mut mean = 0.0;
+        let mut dmean = [0.0; 4];
+        for (xi, a) in self.x[..self.q].iter().zip(&self.alpha[..self.q]) {
+            let ka = a * self.kern(xi, xs);
+            mean += ka;
+            let w = ka * self.inv_l2;
+            for d in 0..4 {
+                dmean[d] += w * (xi[d] - xs[d]);
+            }
+        }
+        (mean, dmean)
+    }
+
+    /// A conservative posterior for the QP's connectivity rows: the exact mean over the whole
+    /// active set ([`DenseGp::exact_mean`], O(Q)) with the variance of the exact GP on the
+    /// subset `idx` ([`DenseGp::local`], O(m^3)). Conditioning on a subset of the observations
+    /// never lowers the posterior variance, so `var >= ` the exact variance for any subset,
+    /// and every barrier that decreases in the variance (both [`BarrierForm`]s) computed from
+    /// it is a lower bound of the exact barrier: h_bound <= h. The gradient is the bound's own
+    /// (its subset held fixed), so the rows are the CBF conditions of the barrier h_bound,
+    /// whose safe set lies inside the exact one.
+    pub fn bound(&self, xs: &GpInput, idx: &[usize]) -> Posterior {
+        let mut p = self.local(xs, idx);
+        (p.mean, p.dmean) = self.exact_mean(xs);
+        p
+    }
+
     /// The labels y recovered from the snapshot (tests).
     pub fn labels(&self) -> &[f64] {
         &self.y[..self.q]
@@ -536,27 +566,49 @@ impl Knn {
     }
 }
 
-/// Settings of the local approximation used for edge ranking.
+/// Settings of the local approximations: the edge ranking's and the rows' bound.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LocalParams {
-    /// Points of each local GP (at most [`MAX_LOCAL`]).
-    pub points: usize,
+    /// Points of each ranking GP (at most [`MAX_LOCAL`]).
+    pub ranking_points: usize,
     /// Only points whose transmitter lies within this distance (m) of the link's
-    /// transmitter are searched.
-    pub radius: f64,
+    /// transmitter are searched for the ranking.
+    pub ranking_radius: f64,
+    /// Points of the variance subset of the rows' conservative bound ([`DenseGp::bound`]:
+    /// the nearest in R^4, at most [`MAX_LOCAL`]); 0 builds the rows from the exact
+    /// posterior ([`DenseGp::exact`], two O(Q^2) triangular solves per link).
+    pub row_points: usize,
+}
+
+impl LocalParams {
+    /// Checks the ranges; the error names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.ranking_points == 0 || self.ranking_points > MAX_LOCAL {
+            return Err(format!("ranking_points must be in 1..={MAX_LOCAL}"));
+        }
+        if !(self.ranking_radius.is_finite() && self.ranking_radius > 0.0) {
+            return Err("ranking_radius must be a positive number of metres".into());
+        }
+        if self.row_points > MAX_LOCAL {
+            return Err(format!("row_points must be in 0..={MAX_LOCAL}"));
+        }
+        Ok(())
+    }
 }
 
 impl Default for LocalParams {
     fn default() -> Self {
         Self {
-            points: 16,
-            radius: 1.0,
+            ranking_points: 16,
+            ranking_radius: 1.0,
+            row_points: MAX_LOCAL,
         }
     }
 }
 
-/// DCM's link model in the controller: exact rows from [`DenseGp::exact`], edge ranking from
+/// DCM's link model in the controller: rows from the conservative bound [`DenseGp::bound`]
+/// (or from [`DenseGp::exact`] when `local.row_points == 0`), edge ranking from
 /// [`DenseGp::local`].
 pub struct DenseGpLinkModel {
     /// The unpacked snapshot.
@@ -592,10 +644,28 @@ impl DenseGpLinkModel {
         self.prior = (prior, eps);
         self
     }
+
+    /// Uses these local approximations (ranking and rows).
+    pub fn with_evaluation(mut self, local: LocalParams) -> Self {
+        self.local = local;
+        self
+    }
 }
 
 impl LinkModel for DenseGpLinkModel {
     fn eval(&mut self, queries: &[LinkQuery], out: &mut [LinkEval]) {
+        if self.local.row_points > 0 {
+            let mut idx = [0usize; MAX_LOCAL];
+            for (q, o) in queries.iter().zip(out.iter_mut()) {
+                let xs = link_input(q.tx, q.rx);
+                let len = self
+                    .gp
+                    .nearest(&xs, self.local.row_points, f64::INFINITY, &mut idx);
+                let p = self.gp.bound(&xs, &idx[..len]);
+                *o = barrier_eval(&self.form, &self.prior, q, &p);
+            }
+            return;
+        }
         let cap = self.post.len();
         for (qc, oc) in queries.chunks(cap).zip(out.chunks_mut(cap)) {
             self.inputs.clear();
@@ -613,9 +683,12 @@ impl LinkModel for DenseGpLinkModel {
         let mut idx = [0usize; MAX_LOCAL];
         for (q, o) in queries.iter().zip(out.iter_mut()) {
             let xs = link_input(q.tx, q.rx);
-            let len = self
-                .gp
-                .nearest(&xs, self.local.points, self.local.radius, &mut idx);
+            let len = self.gp.nearest(
+                &xs,
+                self.local.ranking_points,
+                self.local.ranking_radius,
+                &mut idx,
+            );
             let p = self.gp.local(&xs, &idx[..len]);
             *o = barrier_eval(&self.form, &self.prior, q, &p);
         }
@@ -707,6 +780,126 @@ mod tests {
         }
         for (yi, li) in dense.labels().iter().zip(gp.labels()) {
             assert!((yi - li).abs() < 1e-8);
+        }
+    }
+
+    #[test]
+    fn the_rows_bound_never_exceeds_the_exact_barrier() {
+        // Oracle: the exact posterior of the online GP (a separate implementation). The bound
+        // keeps its mean and never lowers its variance, over random queries and random subsets
+        // of every size, so h_bound <= h under both barrier forms.
+        let gp = filled(11, 400, 300);
+        let dense = dense_of(&gp, 300, 8);
+        let mut oracle = gp.clone();
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut idx = [0usize; MAX_LOCAL];
+        let forms = [
+            BarrierForm::Paper,
+            BarrierForm::Lcb {
+                beta: 2.0,
+                margin: 1.0,
+            },
+        ];
+        for t in 0..200 {
+            let xs = random_input(&mut rng);
+            let p = oracle.posterior(&xs);
+            let m = 1 + t % MAX_LOCAL;
+            let len = if t % 2 == 0 {
+                dense.nearest(&xs, m, f64::INFINITY, &mut idx)
+            } else {
+                for v in idx.iter_mut().take(m) {
+                    *v = rng.random_range(0..gp.len());
+                }
+                m
+            };
+            let b = dense.bound(&xs, &idx[..len]);
+            assert!((b.mean - p.mean).abs() < 1e-8, "{} vs {}", b.mean, p.mean);
+            for d in 0..4 {
+                assert!((b.dmean[d] - p.dmean[d]).abs() < 1e-8);
+            }
+            assert!(b.var >= p.var - 1e-9, "{} < {}", b.var, p.var);
+            for f in &forms {
+                assert!(f.apply(&b).0 <= f.apply(&p).0 + 1e-9);
+            }
+        }
+        // No subset: the prior variance.
+        let xs = random_input(&mut rng);
+        assert_eq!(dense.bound(&xs, &[]).var, gp.params().sigma_f.powi(2));
+    }
+
+    #[test]
+    fn the_rows_bound_gradient_equals_finite_differences() {
+        // The bound with its subset held fixed is a smooth function of the query; its gradient
+        // (exact mean's, subset variance's) must match central differences.
+        let gp = filled(12, 250, 250);
+        let dense = dense_of(&gp, 250, 8);
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let mut idx = [0usize; MAX_LOCAL];
+        for _ in 0..20 {
+            let xs = random_input(&mut rng);
+            let len = dense.nearest(&xs, MAX_LOCAL, f64::INFINITY, &mut idx);
+            let b = dense.bound(&xs, &idx[..len]);
+            let h = 1e-5;
+            for d in 0..4 {
+                let (mut a, mut c) = (xs, xs);
+                a[d] += h;
+                c[d] -= h;
+                let (pa, pc) = (dense.bound(&a, &idx[..len]), dense.bound(&c, &idx[..len]));
+                let fd_mean = (pa.mean - pc.mean) / (2.0 * h);
+                let fd_var = (pa.var - pc.var) / (2.0 * h);
+                assert!((fd_mean - b.dmean[d]).abs() < 1e-5 * (1.0 + fd_mean.abs()));
+                assert!((fd_var - b.dvar[d]).abs() < 1e-5 * (1.0 + fd_var.abs()));
+            }
+        }
+    }
+
+    #[test]
+    fn the_link_model_rows_are_the_bound_and_exact_when_asked() {
+        let gp = filled(13, 300, 200);
+        let mut dense_gp = gp.clone();
+        let mut chol = vec![];
+        dense_gp.export_packed(&mut chol);
+        let alpha = dense_gp.alpha().to_vec();
+        let view = PackedGp {
+            x: dense_gp.inputs(),
+            alpha: &alpha,
+            chol: &chol,
+            sigma_f: gp.params().sigma_f,
+            length: gp.params().length,
+        };
+        let form = BarrierForm::Lcb {
+            beta: 2.0,
+            margin: 1.0,
+        };
+        let mut model = DenseGpLinkModel::new(form, 200, 8);
+        model.gp.load(&view).unwrap();
+        let mut oracle = crate::link::GpLinkModel::new(gp.clone(), form, 64);
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let qs: Vec<LinkQuery> = (0..40)
+            .map(|_| {
+                let x = random_input(&mut rng);
+                LinkQuery {
+                    tx: crate::Vec2::new(x[0], x[1]),
+                    rx: crate::Vec2::new(x[2], x[3]),
+                }
+            })
+            .collect();
+        let mut exact = vec![LinkEval::default(); qs.len()];
+        oracle.eval(&qs, &mut exact);
+        let mut bound = exact.clone();
+        model.eval(&qs, &mut bound);
+        let mut gap = 0.0f64;
+        for (b, e) in bound.iter().zip(&exact) {
+            assert!(b.h <= e.h + 1e-9, "bound {} above exact {}", b.h, e.h);
+            gap = gap.max(e.h - b.h);
+        }
+        // The bound is not vacuous: some subset leaves out information.
+        assert!(gap > 0.0);
+        model.local.row_points = 0;
+        model.eval(&qs, &mut bound);
+        for (b, e) in bound.iter().zip(&exact) {
+            assert!((b.h - e.h).abs() < 1e-8);
+            assert!((b.grad_tx - e.grad_tx).norm() < 1e-8 && (b.grad_rx - e.grad_rx).norm() < 1e-8);
         }
     }
 

@@ -59,6 +59,15 @@ pub struct ControlParams {
     /// (dB) instead of zeroed: a tree link just below certification slows the team, one far
     /// below stops the task. 0: zeroed as soon as a tree link is uncertified.
     pub hold_band: f64,
+    /// Most directed links ranked per step when the ranking is an approximation
+    /// ([`LinkModel::ranking_is_exact`] false), besides the pairs that have no ranking yet
+    /// (new candidates: typically a few per step, every pair on the first step). The other
+    /// candidates keep their last ranking, carried to the current positions to first order
+    /// (h + grad . dx), and are refreshed round-robin, so each is at most
+    /// ceil(candidate links / budget) steps old. Only the choice of the tree uses ranked
+    /// values; its links are evaluated by [`LinkModel::eval`] every step. 0: every candidate
+    /// every step.
+    pub ranking_budget: usize,
 }
 
 impl ControlParams {
@@ -86,6 +95,7 @@ impl Default for ControlParams {
             restore_gamma: 1.0,
             hold_task_while_uncertified: false,
             hold_band: 0.0,
+            ranking_budget: 256,
         }
     }
 }
@@ -123,6 +133,8 @@ pub struct StepReport {
     pub candidates: usize,
     /// Directed links evaluated exactly (2 per verified tree edge).
     pub exact_links: usize,
+    /// Directed links ranked afresh this step (the others carried their last ranking).
+    pub ranked_links: usize,
     /// Tree / verification rounds (1 when the ranking is exact or was right).
     pub rounds: usize,
     /// The task was held this step (`ControlParams::hold_task_while_uncertified`).
@@ -158,6 +170,16 @@ pub struct StepPlanner {
     /// `pair_index[i * n + j]`: index into `pairs` of the ranked pair (i, j), i < j, or
     /// `NO_PAIR`.
     pair_index: Vec<usize>,
+    /// The last ranking of pair (i, j), i < j, at `rank_cache[i * n + j]`: (i -> j, j -> i),
+    /// the positions (x_i, x_j) it was made at, and whether it is held.
+    rank_cache: Vec<[LinkEval; 2]>,
+    rank_pos: Vec<[Vec2; 2]>,
+    rank_valid: Vec<bool>,
+    /// Round-robin position (a pair key i * n + j) of the ranking refresh.
+    rank_cursor: usize,
+    /// Pair keys ranked this step, and their ranking.
+    rank_keys: Vec<usize>,
+    rank_e: Vec<LinkEval>,
 }
 
 impl StepPlanner {
@@ -180,7 +202,19 @@ impl StepPlanner {
             held: vec![Vec2::zeros(); n],
             prev_tree: vec![false; n * n],
             pair_index: vec![NO_PAIR; n * n],
+            rank_cache: vec![[LinkEval::default(); 2]; n * n],
+            rank_pos: vec![[Vec2::zeros(); 2]; n * n],
+            rank_valid: vec![false; n * n],
+            rank_cursor: 0,
+            rank_keys: Vec::with_capacity(m),
+            rank_e: Vec::with_capacity(2 * m),
         }
+    }
+
+    /// Forgets every carried ranking (the next step ranks every candidate): call when the
+    /// link model changed wholesale (the first snapshot after none).
+    pub fn invalidate_ranking(&mut self) {
+        self.rank_valid.fill(false);
     }
 
     /// Team size.
@@ -263,15 +297,34 @@ impl StepPlanner {
                 if measured[k] || self.prev_tree[k] || (x[i] - x[j]).norm_squared() <= range2 {
                     self.pair_index[k] = self.pairs.len();
                     self.pairs.push((i, j));
-                    self.queries.push(LinkQuery { tx: x[i], rx: x[j] });
-                    self.queries.push(LinkQuery { tx: x[j], rx: x[i] });
+                } else {
+                    self.rank_valid[k] = false;
                 }
             }
         }
         let m = self.pairs.len();
         self.ranked.clear();
         self.ranked.resize(2 * m, LinkEval::default());
-        model.eval_ranking(&self.queries, &mut self.ranked);
+        if model.ranking_is_exact() || p.ranking_budget == 0 {
+            for &(i, j) in &self.pairs {
+                self.queries.push(LinkQuery { tx: x[i], rx: x[j] });
+                self.queries.push(LinkQuery { tx: x[j], rx: x[i] });
+            }
+            model.eval_ranking(&self.queries, &mut self.ranked);
+            report.ranked_links = 2 * m;
+            if !model.ranking_is_exact() {
+                // Keep the cache current for a later switch to a budget.
+                for (k, &(i, j)) in self.pairs.iter().enumerate() {
+                    let key = i * n + j;
+                    self.rank_cache[key] = [self.ranked[2 * k], self.ranked[2 * k + 1]];
+                    self.rank_pos[key] = [x[i], x[j]];
+                    self.rank_valid[key] = true;
+                }
+            }
+        } else {
+            self.rank_amortized(model, x, p.ranking_budget);
+            report.ranked_links = self.queries.len();
+        }
         self.is_exact.clear();
         self.exact.clear();
         if model.ranking_is_exact() {
@@ -402,6 +455,71 @@ impl StepPlanner {
         };
     }
 
+    /// The amortized ranking (see [`ControlParams::ranking_budget`]): ranks the candidate
+    /// pairs without a ranking and, round-robin, up to `budget` directed links of the
+    /// others; fills `ranked` for every candidate from the cache, carried to `x` to first
+    /// order.
+    fn rank_amortized(&mut self, model: &mut dyn LinkModel, x: &[Vec2], budget: usize) {
+        let n = self.n;
+        self.rank_keys.clear();
+        for &(i, j) in &self.pairs {
+            let key = i * n + j;
+            if !self.rank_valid[key] {
+                self.rank_keys.push(key);
+            }
+        }
+        let fresh = self.rank_keys.len();
+        let refresh = (budget.saturating_sub(2 * fresh) / 2).min(self.pairs.len() - fresh);
+        if refresh > 0 {
+            // Candidates in key order from the cursor on, wrapping once.
+            let start = self
+                .pairs
+                .partition_point(|&(i, j)| i * n + j < self.rank_cursor);
+            let m = self.pairs.len();
+            let mut taken = 0;
+            for t in 0..m {
+                let (i, j) = self.pairs[(start + t) % m];
+                let key = i * n + j;
+                if self.rank_valid[key] {
+                    self.rank_keys.push(key);
+                    taken += 1;
+                    if taken == refresh {
+                        self.rank_cursor = key + 1;
+                        break;
+                    }
+                }
+            }
+        }
+        for &key in &self.rank_keys {
+            let (i, j) = (key / n, key % n);
+            self.queries.push(LinkQuery { tx: x[i], rx: x[j] });
+            self.queries.push(LinkQuery { tx: x[j], rx: x[i] });
+        }
+        self.rank_e.clear();
+        self.rank_e.resize(self.queries.len(), LinkEval::default());
+        model.eval_ranking(&self.queries, &mut self.rank_e);
+        for (t, &key) in self.rank_keys.iter().enumerate() {
+            let (i, j) = (key / n, key % n);
+            self.rank_cache[key] = [self.rank_e[2 * t], self.rank_e[2 * t + 1]];
+            self.rank_pos[key] = [x[i], x[j]];
+            self.rank_valid[key] = true;
+        }
+        for (k, &(i, j)) in self.pairs.iter().enumerate() {
+            let key = i * n + j;
+            let [ab, ba] = self.rank_cache[key];
+            let [pi, pj] = self.rank_pos[key];
+            let (di, dj) = (x[i] - pi, x[j] - pj);
+            self.ranked[2 * k] = LinkEval {
+                h: ab.h + ab.grad_tx.dot(&di) + ab.grad_rx.dot(&dj),
+                ..ab
+            };
+            self.ranked[2 * k + 1] = LinkEval {
+                h: ba.h + ba.grad_tx.dot(&dj) + ba.grad_rx.dot(&di),
+                ..ba
+            };
+        }
+    }
+
     /// Evaluates exactly the tree links not yet evaluated (their pairs are left in
     /// `pending`); true when one's exact class differs from its ranked class.
     fn verify_tree(&mut self, model: &mut dyn LinkModel, x: &[Vec2], tree: &[Edge]) -> bool {
@@ -496,6 +614,184 @@ mod tests {
         }
         fn ranking_is_exact(&self) -> bool {
             false
+        }
+    }
+
+    /// h affine in the positions (so first-order carrying is exact), its ranking marked
+    /// approximate; counts the ranked queries of each call per pair.
+    struct Affine {
+        c: f64,
+        a_tx: Vec2,
+        a_rx: Vec2,
+        ranked: Vec<LinkQuery>,
+    }
+
+    impl Affine {
+        fn h(&self, q: &LinkQuery) -> LinkEval {
+            LinkEval {
+                h: self.c - 2.0 * (q.tx - q.rx).norm_squared().sqrt()
+                    + self.a_tx.dot(&q.tx)
+                    + self.a_rx.dot(&q.rx),
+                grad_tx: self.a_tx,
+                grad_rx: self.a_rx,
+            }
+        }
+    }
+
+    impl LinkModel for Affine {
+        fn eval(&mut self, q: &[LinkQuery], out: &mut [LinkEval]) {
+            for (q, o) in q.iter().zip(out) {
+                *o = self.h(q);
+            }
+        }
+        fn eval_ranking(&mut self, q: &[LinkQuery], out: &mut [LinkEval]) {
+            // The ranking: the affine part only, so ranked values differ from `eval` but
+            // carry exactly to first order.
+            for (q, o) in q.iter().zip(out.iter_mut()) {
+                *o = LinkEval {
+                    h: self.c - 1.0 + self.a_tx.dot(&q.tx) + self.a_rx.dot(&q.rx),
+                    grad_tx: self.a_tx,
+                    grad_rx: self.a_rx,
+                };
+            }
+            self.ranked.extend_from_slice(q);
+        }
+        fn ranking_is_exact(&self) -> bool {
+            false
+        }
+    }
+
+    #[test]
+    fn amortized_ranking_is_bounded_and_round_robin() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+        let n = 12;
+        let pairs = n * (n - 1) / 2;
+        let budget = 20;
+        let p = ControlParams {
+            candidate_range: f64::INFINITY,
+            ranking_budget: budget,
+            ..ControlParams::default()
+        };
+        let x: Vec<Vec2> = (0..n)
+            .map(|_| Vec2::new(rng.random_range(0.0..3.0), rng.random_range(0.0..3.0)))
+            .collect();
+        let u_ref = vec![Vec2::zeros(); n];
+        let measured = vec![false; n * n];
+        let mut model = Affine {
+            c: 3.0,
+            a_tx: Vec2::new(0.1, -0.2),
+            a_rx: Vec2::new(0.3, 0.05),
+            ranked: vec![],
+        };
+        let mut planner = StepPlanner::new(n);
+        let (mut u, mut rep) = (vec![Vec2::zeros(); n], StepReport::default());
+        // First step: every candidate pair has no ranking yet.
+        planner.step(&mut model, &x, &u_ref, &measured, &[], &p, &mut u, &mut rep);
+        assert_eq!(rep.ranked_links, 2 * pairs);
+        assert_eq!(model.ranked.len(), 2 * pairs);
+        // Then at most the budget per step, and every pair within ceil(2 pairs / budget)
+        // steps (brute force over the recorded queries).
+        let period = (2 * pairs).div_ceil(budget);
+        let mut last = vec![0usize; n * n];
+        for step in 1..=4 * period {
+            model.ranked.clear();
+            planner.step(&mut model, &x, &u_ref, &measured, &[], &p, &mut u, &mut rep);
+            assert!(rep.ranked_links <= budget, "{}", rep.ranked_links);
+            assert_eq!(model.ranked.len(), rep.ranked_links);
+            for q in model.ranked.chunks(2) {
+                let i = x.iter().position(|v| *v == q[0].tx).unwrap();
+                let j = x.iter().position(|v| *v == q[0].rx).unwrap();
+                last[i.min(j) * n + i.max(j)] = step;
+            }
+            if step >= period {
+                for i in 0..n {
+                    for j in i + 1..n {
+                        assert!(step - last[i * n + j] < period, "pair ({i}, {j}) stale");
+                    }
+                }
+            }
+        }
+        // A pair leaving the candidates loses its ranking; coming back, it is ranked at once.
+        let p_far = ControlParams {
+            candidate_range: 0.0,
+            ..p
+        };
+        planner.step(
+            &mut model,
+            &x,
+            &u_ref,
+            &measured,
+            &[],
+            &p_far,
+            &mut u,
+            &mut rep,
+        );
+        model.ranked.clear();
+        planner.step(&mut model, &x, &u_ref, &measured, &[], &p, &mut u, &mut rep);
+        let tree = rep.tree.len();
+        assert_eq!(
+            rep.ranked_links,
+            2 * (pairs - tree),
+            "all but the kept tree"
+        );
+    }
+
+    #[test]
+    fn carried_rankings_give_the_same_steps_as_ranking_everything() {
+        // The affine ranking carries exactly to first order, so a moving team must see the
+        // same trees, rows and controls with a small budget as with none.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(22);
+        for _ in 0..10 {
+            let n = rng.random_range(4..10);
+            let mut x: Vec<Vec2> = (0..n)
+                .map(|_| Vec2::new(rng.random_range(0.0..2.0), rng.random_range(0.0..2.0)))
+                .collect();
+            let goals: Vec<Vec2> = (0..n)
+                .map(|_| Vec2::new(rng.random_range(-1.0..3.0), rng.random_range(-1.0..3.0)))
+                .collect();
+            let measured = vec![false; n * n];
+            let mk = || Affine {
+                c: 2.5,
+                a_tx: Vec2::new(0.2, 0.1),
+                a_rx: Vec2::new(-0.1, 0.25),
+                ranked: vec![],
+            };
+            let (mut ma, mut mb) = (mk(), mk());
+            let pa = ControlParams {
+                candidate_range: f64::INFINITY,
+                ranking_budget: 6,
+                ..ControlParams::default()
+            };
+            let pb = ControlParams {
+                ranking_budget: 0,
+                ..pa
+            };
+            let (mut a, mut b) = (StepPlanner::new(n), StepPlanner::new(n));
+            let (mut ua, mut ub) = (vec![Vec2::zeros(); n], vec![Vec2::zeros(); n]);
+            let (mut ra, mut rb) = (StepReport::default(), StepReport::default());
+            for _ in 0..40 {
+                let u_ref: Vec<Vec2> = x
+                    .iter()
+                    .zip(&goals)
+                    .map(|(xi, g)| goal_seeking(*xi, *g, 1.0, pa.alpha))
+                    .collect();
+                a.step(&mut ma, &x, &u_ref, &measured, &[], &pa, &mut ua, &mut ra);
+                b.step(&mut mb, &x, &u_ref, &measured, &[], &pb, &mut ub, &mut rb);
+                assert_eq!(ra.tree.len(), rb.tree.len());
+                for (ea, eb) in ra.tree.iter().zip(&rb.tree) {
+                    assert_eq!((ea.a, ea.b), (eb.a, eb.b));
+                    assert!((ea.w - eb.w).abs() < 1e-9);
+                }
+                for (p, q) in ua.iter().zip(&ub) {
+                    assert!((p - q).norm() < 1e-9);
+                }
+                for (xi, ui) in x.iter_mut().zip(&ua) {
+                    *xi += 0.05 * ui;
+                }
+            }
+            assert!(ma.ranked.len() < mb.ranked.len());
         }
     }
 

@@ -8,6 +8,7 @@ use crate::truth::{RssiField, TruthKind};
 use dcm_core::Vec2;
 use dcm_core::data::DataRule;
 use dcm_core::gp::GpParams;
+use dcm_core::gp_dense::LocalParams;
 use dcm_core::graph::{UnionFind, is_connected};
 use dcm_core::link::BarrierForm;
 use dcm_core::step::ControlParams;
@@ -132,6 +133,11 @@ pub struct Scenario {
     /// MCCST settings.
     #[serde(default)]
     pub mccst: MccstParams,
+    /// How the controller evaluates the GP snapshot: the local GPs that rank candidate edges
+    /// and the conservative bound that builds the connectivity rows
+    /// (`dcm_core::gp_dense`). The offline simulator evaluates its online GP exactly.
+    #[serde(default)]
+    pub evaluation: LocalParams,
     /// Obstacle spheres.
     #[serde(default)]
     pub obstacles: ObstacleParams,
@@ -267,6 +273,9 @@ impl Scenario {
         {
             return Err(invalid("barrier", "beta must be >= 0 and margin finite"));
         }
+        self.evaluation
+            .validate()
+            .map_err(|r| invalid("evaluation", r))?;
         let starts = self.starts();
         let goals = self.goals();
         let need = self.obstacle_radius();

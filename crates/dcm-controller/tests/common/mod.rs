@@ -7,6 +7,7 @@ use dcm_controller::setup::GpPrior;
 use dcm_controller::{ControllerSetup, Method, Timing};
 use dcm_core::Vec2;
 use dcm_core::gp::{GpParams, OnlineGp};
+use dcm_core::gp_dense::LocalParams;
 use dcm_core::link::BarrierForm;
 use dcm_core::prior::PriorMean;
 use dcm_core::step::ControlParams;
@@ -71,6 +72,7 @@ pub fn setup(method: Method) -> ControllerSetup {
             Vec2::new(-3.0, 4.0),
         ],
         eps: EPS,
+        evaluation: LocalParams::default(),
         prior: GpPrior {
             sigma_f: 3.0,
             length: 0.4,

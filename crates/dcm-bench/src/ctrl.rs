@@ -36,6 +36,9 @@ use crate::machine;
 use crate::scene::{self, Env, Team};
 use crate::stats::Summary;
 
+/// Repeats of each production tick from the state it started from, for its own time.
+pub const OWN_REPEATS: usize = 2;
+
 /// Limits of one (N, Q) cell.
 #[derive(Debug, Clone, Copy)]
 pub struct CellBudget {
@@ -86,6 +89,10 @@ pub struct CellResult {
     pub placement: &'static str,
     /// Whole step (wall clock).
     pub total: Summary,
+    /// The tick's own time: the minimum of the tick and [`OWN_REPEATS`] repeats from a copy of
+    /// the state it started from (the same work without the machine's stalls; production only,
+    /// the comparison repeats nothing).
+    pub own: Summary,
     /// Whole step, CPU time of the thread (what the work costs without preemption).
     pub total_cpu: Summary,
     /// CPUs' worth of other processes' work while the cell ran (0..cores).
@@ -147,6 +154,7 @@ pub fn setup(env: &Env, team: &Team, max_gp_points: usize) -> ControllerSetup {
         control,
         gain: s.task.gain,
         warmup_ns: 0,
+        warmup_still: false,
         goals: team.goals.clone(),
         obstacles: env.obstacles.clone(),
         eps: s.data.eps,
@@ -269,6 +277,8 @@ impl LinkModel for ExactRanking<'_> {
 struct Sample {
     wall_us: f64,
     cpu_us: f64,
+    /// The minimum of the tick and its repeats from the same state (production only).
+    own_us: f64,
     times: StageTimes,
     /// 0 solved, 1 recovered, 2 stopped.
     class: usize,
@@ -310,6 +320,7 @@ fn drive(
     let mut reads = vec![];
     let (mut total, mut total_cpu, mut links, mut tree, mut qp, mut other, mut exact) =
         (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
+    let mut own = vec![];
     let mut ranking = vec![];
     let mut ranked = 0.0;
     let mut tick_ranked = 0.0;
@@ -351,6 +362,7 @@ fn drive(
             let t = s.times;
             total.push(s.wall_us);
             total_cpu.push(s.cpu_us);
+            own.push(s.own_us);
             links.push(t.links * 1e6);
             tree.push(t.tree * 1e6);
             qp.push(t.qp * 1e6);
@@ -382,6 +394,7 @@ fn drive(
         placement: team.placement.name(),
         total: Summary::of(&total),
         total_cpu: Summary::of(&total_cpu),
+        own: Summary::of(&own),
         others: cpu_mark.others_since(&machine::CpuSnapshot::now(), cores),
         links: Summary::of(&links),
         tree: Summary::of(&tree),
@@ -430,6 +443,7 @@ pub fn run_cell(
     let setup = setup(env, team, q.max(1));
     let mut tick = Tick::new(&setup);
     let mut out = TickOutput::new(&setup.ids);
+    let mut out2 = TickOutput::new(&setup.ids);
     let mut table = ReadingTable::new(&setup.ids);
     let d = setup.drive.projection;
     let theta = headings(team);
@@ -509,6 +523,8 @@ pub fn run_cell(
                     ..*s
                 };
             }
+            // The state the tick starts from, for the own-time repeats (copied untimed).
+            let snap = tick.clone();
             let cpu0 = machine::thread_cpu_s();
             let started = Instant::now();
             let input = TickInput {
@@ -522,6 +538,14 @@ pub fn run_cell(
             tick.run(&input, &mut out);
             let wall_us = started.elapsed().as_secs_f64() * 1e6;
             let cpu_us = (machine::thread_cpu_s() - cpu0) * 1e6;
+            let mut own_us = wall_us;
+            for _ in 0..OWN_REPEATS {
+                let mut again = snap.clone();
+                let started = Instant::now();
+                again.run(&TickInput { started, ..input }, &mut out2);
+                own_us = own_us.min(started.elapsed().as_secs_f64() * 1e6);
+            }
+            debug_assert_eq!(out2.u, out.u, "a repeated tick does the same work");
             let rep = tick.report();
             pq.clear();
             for e in &rep.tree {
@@ -564,6 +588,7 @@ pub fn run_cell(
             Sample {
                 wall_us,
                 cpu_us,
+                own_us,
                 times: out.times,
                 class: class(out.qp, out.stop.is_some()),
                 rows: out.rows,
@@ -672,6 +697,7 @@ pub fn run_cell_exact_ranking(
             Sample {
                 wall_us,
                 cpu_us,
+                own_us: wall_us,
                 times: report.times,
                 class: class(report.outcome, false),
                 rows: report.rows,

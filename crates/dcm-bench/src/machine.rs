@@ -86,6 +86,61 @@ pub fn thread_cpu_s() -> f64 {
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
+/// Stalls of the machine itself: the gaps a busy loop sees between consecutive clock reads
+/// on the calling thread (pinned by the caller). On a virtual machine the host can take the
+/// vCPU away without the guest accounting steal time; such a gap then lands inside whatever
+/// the thread measures, CPU time included.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Stalls {
+    /// Probe length (s).
+    pub secs: f64,
+    /// Gaps longer than 1 ms, 5 ms and 10 ms per second.
+    pub over_1ms: f64,
+    /// See `over_1ms`.
+    pub over_5ms: f64,
+    /// See `over_1ms`.
+    pub over_10ms: f64,
+    /// Longest gap (ms).
+    pub max_ms: f64,
+}
+
+impl Stalls {
+    /// Spins for `secs` reading the monotonic clock.
+    pub fn probe(secs: f64) -> Stalls {
+        let t0 = std::time::Instant::now();
+        let mut last = t0;
+        let (mut n1, mut n5, mut n10, mut max) = (0usize, 0usize, 0usize, 0.0f64);
+        loop {
+            let t = std::time::Instant::now();
+            let g = t.duration_since(last).as_secs_f64();
+            n1 += usize::from(g > 1e-3);
+            n5 += usize::from(g > 5e-3);
+            n10 += usize::from(g > 10e-3);
+            max = max.max(g);
+            last = t;
+            if t.duration_since(t0).as_secs_f64() >= secs {
+                break;
+            }
+        }
+        let d = t0.elapsed().as_secs_f64().max(1e-9);
+        Stalls {
+            secs: d,
+            over_1ms: n1 as f64 / d,
+            over_5ms: n5 as f64 / d,
+            over_10ms: n10 as f64 / d,
+            max_ms: max * 1e3,
+        }
+    }
+
+    /// One line for reports.
+    pub fn line(&self) -> String {
+        format!(
+            "machine stalls (busy loop on the benchmark core, {:.0} s): gaps > 1 ms {:.1}/s, > 5 ms {:.1}/s, > 10 ms {:.1}/s, longest {:.1} ms",
+            self.secs, self.over_1ms, self.over_5ms, self.over_10ms, self.max_ms
+        )
+    }
+}
+
 /// Pins the calling thread to `cpu` ("one core"); false if the kernel refused.
 pub fn pin_to_cpu(cpu: usize) -> bool {
     // SAFETY: a zeroed cpu_set_t is valid; CPU_SET and sched_setaffinity only touch it.

@@ -45,6 +45,10 @@ enum Cmd {
         /// Skip the exact-ranking comparison and the quality check.
         #[arg(long)]
         no_compare: bool,
+        /// Scenario whose control and evaluation settings the step uses (default: the
+        /// shipped config/paper-5.toml).
+        #[arg(long)]
+        scenario: Option<PathBuf>,
         /// Before each cell, wait at most this long (s) for other processes to leave the
         /// CPUs (0: do not wait; the column others_cpus records the load either way).
         #[arg(long, default_value_t = 10.0)]
@@ -112,10 +116,14 @@ fn main() -> Result<()> {
             gp_sizes,
             no_compare,
             quiet_wait,
+            scenario,
         } => {
             let o = opts(&common);
             suite::write_machine(&o)?;
-            let env = Env::load()?;
+            let env = match &scenario {
+                Some(p) => Env::load_from(&dcm_world::default_world_dir(), p)?,
+                None => Env::load()?,
+            };
             suite::step(
                 &env,
                 &o,

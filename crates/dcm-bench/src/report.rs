@@ -92,9 +92,10 @@ pub fn render(dir: &Path) -> Result<String> {
     let mut lines = machine.lines();
     writeln!(
         md,
-        "Machine: {}; {}.\n",
+        "Machine: {}; {}; {}.\n",
         lines.next().unwrap_or("unknown"),
-        lines.next().unwrap_or("")
+        lines.next().unwrap_or(""),
+        lines.next().unwrap_or("machine stalls not probed")
     )?;
     writeln!(
         md,
@@ -107,8 +108,15 @@ pub fn render(dir: &Path) -> Result<String> {
     writeln!(
         md,
         "Times are wall clock on one pinned core unless marked CPU (the thread's CPU time: \
-         what the work costs without preemption). The machine is shared: the column \
-         *others* is how many CPUs other processes kept busy while a cell ran (0..2).\n"
+         what the work costs without preemption by the guest's scheduler). The machine is \
+         shared: the column *others* is how many CPUs other processes kept busy while a cell \
+         ran (0..2). The machine also stalls by itself (the probe above: a busy loop on an \
+         idle core sees the host take the vCPU away, unaccounted as steal time, CPU time \
+         included), and every tick that overlaps such a stall carries it: a tick of a few \
+         milliseconds overlaps a > 1 ms stall in a few per cent of ticks, which sets the \
+         measured p99. So the controller step also reports *own time*: each tick is run \
+         again twice from a copy of the state it started from (same inputs, same work) and \
+         the minimum of the three is kept — the tick's own cost without the machine's stalls.\n"
     )?;
 
     // Targets.
@@ -124,20 +132,35 @@ pub fn render(dir: &Path) -> Result<String> {
             {
                 let p99 = t.num(r, "total_ms_p99");
                 let cpu = t.num(r, "cpu_ms_p99");
+                let own = t.num(r, "own_ms_p99");
+                let judge = |v: f64| {
+                    if v <= lim {
+                        format!("{}x margin", f(lim / v, 1))
+                    } else {
+                        format!("{}x over, by {} ms", f(v / lim, 2), f(v - lim, 2))
+                    }
+                };
+                let own_text = if own.is_finite() {
+                    format!(
+                        "; own time (min of 3 runs per tick) p99 {} ms, max {} ms: {} ({})",
+                        f(own, 2),
+                        f(t.num(r, "own_ms_max"), 2),
+                        verdict(own <= lim),
+                        judge(own)
+                    )
+                } else {
+                    String::new()
+                };
                 writeln!(
                     md,
-                    "| step N = {n}, Q = {q}: p99 <= {lim} ms ({name}) | p99 {} ms (CPU p99 {} ms), median {} ms, max {} ms; others {} CPUs | {} ({}) |",
+                    "| step N = {n}, Q = {q}: p99 <= {lim} ms ({name}) | p99 {} ms (CPU p99 {} ms), median {} ms, max {} ms; others {} CPUs | as measured: {} ({}){own_text} |",
                     f(p99, 2),
                     f(cpu, 2),
                     f(t.num(r, "total_ms_p50"), 2),
                     f(t.num(r, "total_ms_max"), 2),
                     t.text(r, "others_cpus"),
                     verdict(p99 <= lim),
-                    if p99 <= lim {
-                        format!("{}x margin", f(lim / p99, 1))
-                    } else {
-                        format!("{}x over, by {} ms", f(p99 / lim, 2), f(p99 - lim, 2))
-                    }
+                    judge(p99),
                 )?;
             }
         }
@@ -242,11 +265,11 @@ pub fn render(dir: &Path) -> Result<String> {
              - **candidates**: the measured pairs, the previous tree's edges, and the pairs \
              closer than `candidate_range` (1.5 m) that the ranking certifies;\n\
              - **ranking** (weight of eq. weight_gaussian and certified class) by a local GP per \
-             directed link: the exact GP of the 16 active points nearest to the link in R^4 among \
+             directed link: the exact GP of the 8 active points nearest to the link in R^4 among \
              those whose transmitter lies within 1 m of the link's transmitter \
-             (`DenseGpLinkModel::eval_ranking`, O(16^3) per link, independent of Q), \
+             (`DenseGpLinkModel::eval_ranking`, O(8^3) per link, independent of Q), \
              **amortized**: new candidates at once, the others round-robin, at most \
-             `ranking_budget` = 256 directed links per tick, carried to the current positions \
+             `ranking_budget` = 128 directed links per tick, carried to the current positions \
              to first order in between (*ranked per tick*);\n\
              - **MST**, then the **rows' evaluation of the tree links only** (`eval`): a \
              conservative bound of the exact barrier, h_bound <= h (`DenseGp::bound`: the exact \
@@ -602,12 +625,12 @@ pub fn render(dir: &Path) -> Result<String> {
 fn step_table(md: &mut String, t: &Table) -> Result<()> {
     writeln!(
         md,
-        "| N | Q | ticks | p50 | p99 | max | CPU p99 | links p50 | tree p50 | QP p50 | other p50 | candidates | exact links | rounds | ranked per tick | ranking every candidate p50 (links) | rows p50 (links) | GFLOP/s | solved / recovered / stopped | others |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "| N | Q | ticks | p50 | p99 | max | CPU p99 | own p50 / p99 / max | links p50 | tree p50 | QP p50 | other p50 | candidates | exact links | rounds | ranked per tick | ranking every candidate p50 (links) | rows p50 (links) | GFLOP/s | solved / recovered / stopped | others |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )?;
     for r in 0..t.rows.len() {
         writeln!(
             md,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} ({}) | {} ({}) | {} | {} / {} / {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} / {} / {} | {} | {} | {} | {} | {} | {} | {} | {} | {} ({}) | {} ({}) | {} | {} / {} / {} | {} |",
             t.text(r, "n"),
             t.text(r, "q"),
             t.text(r, "total_ms_n"),
@@ -615,6 +638,9 @@ fn step_table(md: &mut String, t: &Table) -> Result<()> {
             f(t.num(r, "total_ms_p99"), 2),
             f(t.num(r, "total_ms_max"), 2),
             f(t.num(r, "cpu_ms_p99"), 2),
+            f(t.num(r, "own_ms_p50"), 2),
+            f(t.num(r, "own_ms_p99"), 2),
+            f(t.num(r, "own_ms_max"), 2),
             f(t.num(r, "links_ms_p50"), 2),
             f(t.num(r, "tree_ms_p50"), 3),
             f(t.num(r, "qp_ms_p50"), 2),

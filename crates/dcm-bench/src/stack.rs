@@ -49,13 +49,14 @@ pub fn scenario_toml(s: &Scenario, name: &str, robots: &[RobotSpec]) -> String {
         ));
     }
     t.push_str(&format!(
-        "[task]\ngain = {:?}\nwarmup_s = {:?}\n\n",
-        s.task.gain, s.task.warmup_s
+        "[task]\ngain = {:?}\nwarmup_s = {:?}\nwarmup_still = {}\n\n",
+        s.task.gain, s.task.warmup_s, s.task.warmup_still
     ));
     t.push_str(&format!(
         "[control]\ngamma = {:?}\nalpha = {:?}\nr_s = {:?}\nr_obs = {:?}\nfallback_range = {:?}\n\
          candidate_range = {:?}\ntree_rounds = {}\nrestore_gamma = {:?}\n\
-         hold_task_while_uncertified = {}\nhold_band = {:?}\n\n",
+         hold_task_while_uncertified = {}\nhold_band = {:?}\nhold_local = {}\n\
+         ranking_budget = {}\n\n",
         c.gamma,
         c.alpha,
         c.r_s,
@@ -65,7 +66,9 @@ pub fn scenario_toml(s: &Scenario, name: &str, robots: &[RobotSpec]) -> String {
         c.tree_rounds,
         c.restore_gamma,
         c.hold_task_while_uncertified,
-        c.hold_band
+        c.hold_band,
+        c.hold_local,
+        c.ranking_budget
     ));
     t.push_str(&format!(
         "[control.qp]\nmax_iter = {}\ntime_limit = {:?}\ntol = {:?}\nslack_penalty = {:?}\naccept_violation = {:?}\n\n",
@@ -92,8 +95,13 @@ pub fn scenario_toml(s: &Scenario, name: &str, robots: &[RobotSpec]) -> String {
         )),
     }
     t.push_str(&format!(
-        "[mccst]\nrange = {:?}\ntolerance = {:?}\n\n[obstacles]\nspacing = {:?}\n",
+        "[mccst]\nrange = {:?}\ntolerance = {:?}\n\n[obstacles]\nspacing = {:?}\n\n",
         s.mccst.range, s.mccst.tolerance, s.obstacles.spacing
+    ));
+    let e = &s.evaluation;
+    t.push_str(&format!(
+        "[evaluation]\nranking_points = {}\nranking_radius = {:?}\nrow_points = {}\n",
+        e.ranking_points, e.ranking_radius, e.row_points
     ));
     t
 }
@@ -168,7 +176,7 @@ impl PrivateSite {
         // The shipped site's timing (config/site.toml).
         t.push_str(&format!(
             "[bridge]\nlisten = \"{bridge}\"\ncommand_timeout_ms = 250\ncommand_validity_ms = 250\nstale_after_ms = 300\nrate_hz = 50.0\n\n\
-             [controller]\nrate_hz = 20.0\ndeadline_ms = 40.0\nmax_state_age_ms = 200\ncommand_validity_ms = 250\n\n\
+             [controller]\nrate_hz = 20.0\ndeadline_ms = 40.0\nmax_state_age_ms = 200\ncommand_validity_ms = 250\nrealtime_priority = 40\nlock_memory = true\n\n\
              [ingest]\npublish_hz = 2.0\nmax_pairing_gap_ms = 100\npose_history = 256\n"
         ));
         let site = dir.join("site.toml");
@@ -315,5 +323,6 @@ mod tests {
         assert_eq!(t.task, s.task);
         assert_eq!(t.mccst, s.mccst);
         assert_eq!(t.obstacles, s.obstacles);
+        assert_eq!(t.evaluation, s.evaluation);
     }
 }

@@ -47,12 +47,16 @@ fn ms_vals(s: &Summary) -> Vec<String> {
 pub fn write_machine(opts: &Opts) -> Result<MachineInfo> {
     let m = MachineInfo::read();
     std::fs::create_dir_all(&opts.out)?;
+    machine::pin_to_cpu(1);
+    let stalls = machine::Stalls::probe(if opts.quick { 2.0 } else { 10.0 });
+    println!("{}", stalls.line());
     std::fs::write(
         opts.path("machine.txt"),
         format!(
-            "{}\nload average at start: {:.2}\n",
+            "{}\nload average at start: {:.2}\n{}\n",
             m.line(),
-            machine::loadavg()
+            machine::loadavg(),
+            stalls.line()
         ),
     )?;
     Ok(m)
@@ -82,6 +86,7 @@ fn base_row(r: &ctrl::CellResult) -> Vec<String> {
     for s in [
         &r.total,
         &r.total_cpu,
+        &r.own,
         &r.links,
         &r.tree,
         &r.qp,
@@ -97,13 +102,16 @@ fn base_row(r: &ctrl::CellResult) -> Vec<String> {
 
 fn print_cell(tag: &str, r: &ctrl::CellResult) {
     println!(
-        "{tag} N={:3} Q={:4}: total p50 {:8.3} p99 {:8.3} max {:8.3} ms (cpu p99 {:8.3}) | links {:8.3} tree {:6.3} qp {:7.3} other {:6.3} ms p50 | ranking {:7.3} ms p50 ({:.0} links; {:.0} per tick) rows {:7.3} ms p50 ({:.0} links, {:.1} GFLOP/s) | {:.0} candidates, {:.1} exact links, {:.2} rounds | prepare p50 {:.3} max {:.3} ms | {} ticks, others {:.2} CPUs",
+        "{tag} N={:3} Q={:4}: total p50 {:8.3} p99 {:8.3} max {:8.3} ms (cpu p99 {:8.3}; own p50 {:.3} p99 {:.3} max {:.3}) | links {:8.3} tree {:6.3} qp {:7.3} other {:6.3} ms p50 | ranking {:7.3} ms p50 ({:.0} links; {:.0} per tick) rows {:7.3} ms p50 ({:.0} links, {:.1} GFLOP/s) | {:.0} candidates, {:.1} exact links, {:.2} rounds | prepare p50 {:.3} max {:.3} ms | {} ticks, others {:.2} CPUs",
         r.n,
         r.q,
         r.total.p50 * 1e-3,
         r.total.p99 * 1e-3,
         r.total.max * 1e-3,
         r.total_cpu.p99 * 1e-3,
+        r.own.p50 * 1e-3,
+        r.own.p99 * 1e-3,
+        r.own.max * 1e-3,
         r.links.p50 * 1e-3,
         r.tree.p50 * 1e-3,
         r.qp.p50 * 1e-3,
@@ -166,6 +174,7 @@ pub fn step(
         &[
             "total_ms",
             "cpu_ms",
+            "own_ms",
             "links_ms",
             "tree_ms",
             "qp_ms",

@@ -60,6 +60,12 @@ pub struct ControllerConfig {
     pub max_state_age_ms: u64,
     /// Validity of the published commands (ms).
     pub command_validity_ms: u32,
+    /// SCHED_FIFO priority of the loop thread (1..=99; 0: a normal thread). Needs
+    /// CAP_SYS_NICE or an RLIMIT_RTPRIO this high; refused, the loop runs normally and says so.
+    pub realtime_priority: u8,
+    /// Lock the controller's memory (mlockall) so a tick never waits on a page fault. Needs
+    /// CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK; refused, it says so.
+    pub lock_memory: bool,
 }
 
 impl Default for ControllerConfig {
@@ -69,6 +75,8 @@ impl Default for ControllerConfig {
             deadline_ms: 40.0,
             max_state_age_ms: 200,
             command_validity_ms: 250,
+            realtime_priority: 0,
+            lock_memory: false,
         }
     }
 }
@@ -259,6 +267,12 @@ impl Site {
         let pos = |v: f64| v.is_finite() && v > 0.0;
         if !pos(c.controller.rate_hz) || c.controller.rate_hz > 1000.0 {
             return Err(self.invalid("controller.rate_hz", "must be in (0, 1000]"));
+        }
+        if c.controller.realtime_priority > 99 {
+            return Err(self.invalid(
+                "controller.realtime_priority",
+                "must be in 0..=99 (0: a normal thread)",
+            ));
         }
         if !pos(c.controller.deadline_ms)
             || c.controller.deadline_ms > 1000.0 / c.controller.rate_hz

@@ -52,6 +52,7 @@ pub mod model;
 pub mod pacer;
 pub mod publish;
 pub mod readings;
+pub mod realtime;
 pub mod reload;
 pub mod setup;
 pub mod states;

@@ -66,6 +66,24 @@ fn run(args: &Args) -> Result<()> {
         site.config.name,
         args.site.display()
     );
+    // The loop runs on this thread; the logging and reload threads stay normal.
+    let cc = &site.config.controller;
+    let rt = dcm_controller::realtime::apply(cc.realtime_priority, cc.lock_memory);
+    match rt.fifo {
+        Some(Ok(p)) => tracing::info!("loop thread at SCHED_FIFO priority {p}"),
+        Some(Err(e)) => tracing::warn!(
+            "SCHED_FIFO priority {} refused (errno {e}: needs CAP_SYS_NICE or RLIMIT_RTPRIO); the loop runs as a normal thread",
+            cc.realtime_priority
+        ),
+        None => {}
+    }
+    match rt.locked {
+        Some(Ok(())) => tracing::info!("memory locked (mlockall)"),
+        Some(Err(e)) => tracing::warn!(
+            "mlockall refused (errno {e}: needs CAP_IPC_LOCK or RLIMIT_MEMLOCK); pages may fault"
+        ),
+        None => {}
+    }
     sd.ready();
     sd.status("running");
     let shutdown = signals.shutdown_flag();

@@ -85,6 +85,10 @@ pub fn plan_reload(running: &Site, new: &Site) -> Result<ReloadPlan, ControllerE
         (s.mccst != t.mccst, "scenario mccst"),
         (s.obstacles != t.obstacles, "scenario obstacles"),
         (s.task.warmup_s != t.task.warmup_s, "scenario task.warmup_s"),
+        (
+            s.task.warmup_still != t.task.warmup_still,
+            "scenario task.warmup_still",
+        ),
     ] {
         if changed {
             needs_restart.push(key);

@@ -106,6 +106,9 @@ pub struct ControllerSetup {
     /// The team holds still (u_ref = 0) for this long after the first tick with usable
     /// states, so the model can certify the starting links first (ns).
     pub warmup_ns: u64,
+    /// During the warm-up the commands are zero (no restoration either; scenario
+    /// `task.warmup_still`).
+    pub warmup_still: bool,
     /// Task places at start.
     pub goals: Vec<Vec2>,
     /// Obstacle sphere centres (from the map, computed once).
@@ -271,6 +274,7 @@ impl ControllerSetup {
             control,
             gain: s.task.gain,
             warmup_ns: (s.task.warmup_s * 1e9).round() as u64,
+            warmup_still: s.task.warmup_still,
             goals,
             obstacles: map.obstacle_spheres(s.obstacles.spacing),
             eps: s.data.eps,

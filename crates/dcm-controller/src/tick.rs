@@ -229,13 +229,16 @@ pub fn saturates(u: Vec2, theta: f64, p: &DriveParams) -> bool {
     m > p.max_wheel_speed
 }
 
-/// The per-tick core; owns every buffer of the step.
+/// The per-tick core; owns every buffer of the step. `Clone` copies the whole state (the
+/// benchmarks re-run a tick from the state it started from).
+#[derive(Clone)]
 pub struct Tick {
     ids: Vec<u16>,
     method: Method,
     control: ControlParams,
     gain: f64,
     warmup_ns: u64,
+    warmup_still: bool,
     warmup_start: Option<u64>,
     eps: f64,
     prior: GpPrior,
@@ -267,6 +270,7 @@ impl Tick {
             control: setup.control,
             gain: setup.gain,
             warmup_ns: setup.warmup_ns,
+            warmup_still: setup.warmup_still,
             warmup_start: None,
             eps: setup.eps,
             prior: setup.prior,
@@ -484,6 +488,10 @@ impl Tick {
                 &mut out.u,
                 &mut self.report,
             ),
+        }
+        if out.warming_up && self.warmup_still {
+            // Measure before moving: the start is the configuration the operator knows.
+            out.u.fill(Vec2::zeros());
         }
         out.qp = self.report.outcome;
         out.slack = self.report.slack;

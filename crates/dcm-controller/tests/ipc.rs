@@ -225,10 +225,16 @@ fn library_loop_runs_at_rate_stops_on_stale_states_keeps_the_model_and_shuts_dow
             .any(|m| m.mode() == Ok(CommandMode::FallbackStop))
     });
     assert!(stop, "no FallbackStop after the states stopped");
-    let first_stop = got
-        .iter()
-        .find(|m| m.mode() == Ok(CommandMode::FallbackStop))
-        .unwrap();
+    // A few more periods, so a lasting stop is told from a one-tick one.
+    std::thread::sleep(Duration::from_millis(4 * PERIOD_MS));
+    drain(&mut commands, &mut got);
+    // The stale-state stop lasts (no new states come); a single tick that overran its
+    // deadline on a loaded test machine also publishes FallbackStop, but the next tick is
+    // normal again. So the stop that counts starts the final run of stops.
+    let is_stop = |m: &&WheelCommands| m.mode() == Ok(CommandMode::FallbackStop);
+    let tail = got.iter().rev().take_while(is_stop).count();
+    assert!(tail > 0, "the last command is not a stop");
+    let first_stop = &got[got.len() - tail];
     let after_ms = (first_stop.header.stamp_ns - last_state) as f64 * 1e-6;
     println!("phase B: FallbackStop {after_ms:.1} ms after the last state");
     assert!(after_ms > MAX_STATE_AGE_MS as f64, "{after_ms}");

@@ -253,7 +253,9 @@ fn dcm_commands_equal_the_planner_on_the_online_gp() {
 
 #[test]
 fn malformed_snapshots_are_rejected_and_the_last_good_one_is_used() {
-    let s = setup(Method::Dcm);
+    // Exact rows, so the commands can be compared with the exact oracle.
+    let mut s = setup(Method::Dcm);
+    s.evaluation.row_points = 0;
     let mut gp = trained_gp();
     let mut slot = ModelSlot::<Box<ModelSnapshot>>::new(EPS, MAX_GP_POINTS);
     assert!(matches!(
@@ -526,6 +528,37 @@ fn warm_up_holds_u_ref_at_zero_then_releases_it() {
         tick.run(&input, &mut out);
         assert_eq!(out.warming_up, warming);
         assert_eq!(out.u_ref.iter().all(|u| u.norm() == 0.0), warming);
+    }
+}
+
+#[test]
+fn warm_up_still_zeroes_every_command_including_restoration() {
+    // Without a snapshot every link is uncertified, so the recovery QP would move the team;
+    // with `warmup_still` the controls are zero until the warm-up ends, then it moves.
+    let mut s = setup(Method::Dcm);
+    s.warmup_ns = 1_000_000_000;
+    s.warmup_still = true;
+    let readings = table();
+    let mut tick = Tick::new(&s);
+    let mut out = TickOutput::new(&s.ids);
+    for (dt, warming) in [(0, true), (999_000_000, true), (1_000_000_000, false)] {
+        let now = NOW + dt;
+        let states = states(now);
+        let input = TickInput {
+            now_ns: now,
+            started: Instant::now(),
+            states: Some(&states),
+            model: None,
+            readings: &readings,
+            goals: &s.goals,
+        };
+        tick.run(&input, &mut out);
+        assert_eq!(out.warming_up, warming);
+        assert_eq!(out.qp, Some(QpOutcome::Recovered));
+        let still = out.u.iter().all(|u| u.norm() == 0.0);
+        assert_eq!(still, warming, "{:?}", out.u);
+        let wheels_still = out.commands.iter().all(|c| c.left == 0 && c.right == 0);
+        assert_eq!(wheels_still, warming);
     }
 }
 

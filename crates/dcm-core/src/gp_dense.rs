@@ -31,6 +31,10 @@ use faer::{Mat, Par};
 /// Largest local subset.
 pub const MAX_LOCAL: usize = 32;
 
+/// Cut-off of [`DenseGp::exact_mean`]: points with |x_i - x*|^2 / (2 l^2) above it are left
+/// out (their kernel is below sigma_f^2 e^-25 = 1.4e-11 sigma_f^2) and bounded instead.
+pub const MEAN_CUTOFF: f64 = 25.0;
+
 /// Errors of [`DenseGp::load`].
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DenseError {
@@ -46,6 +50,7 @@ pub enum DenseError {
 
 /// A snapshot unpacked for blocked evaluation (see the module docs). All buffers are
 /// allocated by [`DenseGp::new`]; `load`, `exact` and `local` do not allocate.
+#[derive(Clone)]
 pub struct DenseGp {
     x: Vec<GpInput>,
     alpha: Vec<f64>,
@@ -428,24 +433,34 @@ impl DenseGp {
         p
     }
 
-    /// The exact posterior mean over the whole active set and its gradient (eq. h_mu,
-    /// gp_derivate): mu = k(X, x*)^T alpha, O(Q), no solve.
+    /// The posterior mean over the whole active set and its gradient (eq. h_mu, gp_derivate),
+    /// mu = k(X, x*)^T alpha, O(Q), no solve, as a lower bound: the terms of points farther
+    /// than the kernel's cut-off (k <= sigma_f^2 e^-MEAN_CUTOFF) are not summed (no exp) and
+    /// their largest possible sum, sigma_f^2 e^-MEAN_CUTOFF sum |alpha_i|, is subtracted, so
+    /// the result is at most the exact mean and at most 1e-9 sum |alpha_i| below it.
     pub fn exact_mean(&self, xs: &GpInput) -> (f64, [f64; 4]) {
         let mut mean = 0.0;
+        let mut tail = 0.0;
         let mut dmean = [0.0; 4];
+        let cut = 2.0 * MEAN_CUTOFF / self.inv_l2;
         for (xi, a) in self.x[..self.q].iter().zip(&self.alpha[..self.q]) {
-            let ka = a * self.kern(xi, xs);
+            let d2 = dist2(xi, xs);
+            if d2 > cut {
+                tail += a.abs();
+                continue;
+            }
+            let ka = a * self.sf2 * (-0.5 * d2 * self.inv_l2).exp();
             mean += ka;
             let w = ka * self.inv_l2;
             for d in 0..4 {
                 dmean[d] += w * (xi[d] - xs[d]);
             }
         }
-        (mean, dmean)
+        (mean - tail * self.sf2 * (-MEAN_CUTOFF).exp(), dmean)
     }
 
-    /// A conservative posterior for the QP's connectivity rows: the exact mean over the whole
-    /// active set ([`DenseGp::exact_mean`], O(Q)) with the variance of the exact GP on the
+    /// A conservative posterior for the QP's connectivity rows: the mean over the whole
+    /// active set ([`DenseGp::exact_mean`], O(Q), never above the exact mean) with the variance of the exact GP on the
     /// subset `idx` ([`DenseGp::local`], O(m^3)). Conditioning on a subset of the observations
     /// never lowers the posterior variance, so `var >= ` the exact variance for any subset,
     /// and every barrier that decreases in the variance (both [`BarrierForm`]s) computed from
@@ -600,7 +615,7 @@ impl LocalParams {
 impl Default for LocalParams {
     fn default() -> Self {
         Self {
-            ranking_points: 16,
+            ranking_points: 8,
             ranking_radius: 1.0,
             row_points: MAX_LOCAL,
         }
@@ -610,6 +625,7 @@ impl Default for LocalParams {
 /// DCM's link model in the controller: rows from the conservative bound [`DenseGp::bound`]
 /// (or from [`DenseGp::exact`] when `local.row_points == 0`), edge ranking from
 /// [`DenseGp::local`].
+#[derive(Clone)]
 pub struct DenseGpLinkModel {
     /// The unpacked snapshot.
     pub gp: DenseGp,
@@ -786,7 +802,7 @@ mod tests {
     #[test]
     fn the_rows_bound_never_exceeds_the_exact_barrier() {
         // Oracle: the exact posterior of the online GP (a separate implementation). The bound
-        // keeps its mean and never lowers its variance, over random queries and random subsets
+        // never raises its mean and never lowers its variance, over random queries and random subsets
         // of every size, so h_bound <= h under both barrier forms.
         let gp = filled(11, 400, 300);
         let dense = dense_of(&gp, 300, 8);
@@ -813,7 +829,9 @@ mod tests {
                 m
             };
             let b = dense.bound(&xs, &idx[..len]);
-            assert!((b.mean - p.mean).abs() < 1e-8, "{} vs {}", b.mean, p.mean);
+            // The mean is a lower bound, tight to the cut-off's 1e-9 sum |alpha|.
+            assert!(b.mean <= p.mean + 1e-9, "{} above {}", b.mean, p.mean);
+            assert!(p.mean - b.mean < 1e-6, "{} vs {}", b.mean, p.mean);
             for d in 0..4 {
                 assert!((b.dmean[d] - p.dmean[d]).abs() < 1e-8);
             }

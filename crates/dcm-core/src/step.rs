@@ -59,6 +59,9 @@ pub struct ControlParams {
     /// (dB) instead of zeroed: a tree link just below certification slows the team, one far
     /// below stops the task. 0: zeroed as soon as a tree link is uncertified.
     pub hold_band: f64,
+    /// With the hold on, hold only the robots at either end of an uncertified tree link
+    /// instead of the whole team.
+    pub hold_local: bool,
     /// Most directed links ranked per step when the ranking is an approximation
     /// ([`LinkModel::ranking_is_exact`] false), besides the pairs that have no ranking yet
     /// (new candidates: typically a few per step, every pair on the first step). The other
@@ -95,7 +98,8 @@ impl Default for ControlParams {
             restore_gamma: 1.0,
             hold_task_while_uncertified: false,
             hold_band: 0.0,
-            ranking_budget: 256,
+            hold_local: false,
+            ranking_budget: 128,
         }
     }
 }
@@ -147,6 +151,7 @@ pub struct StepReport {
 const NO_PAIR: usize = usize::MAX;
 
 /// Reusable planner state for one team size.
+#[derive(Clone)]
 pub struct StepPlanner {
     n: usize,
     queries: Vec<LinkQuery>,
@@ -436,7 +441,15 @@ impl StepPlanner {
                 0.0
             };
             for (hd, ur) in self.held.iter_mut().zip(u_ref) {
-                *hd = scale * ur;
+                *hd = if p.hold_local { *ur } else { scale * ur };
+            }
+            if p.hold_local {
+                for (e, &(hab, hba)) in report.tree.iter().zip(&report.tree_h) {
+                    if hab < 0.0 || hba < 0.0 {
+                        self.held[e.a] = scale * u_ref[e.a];
+                        self.held[e.b] = scale * u_ref[e.b];
+                    }
+                }
             }
             &self.held[..]
         } else {
@@ -893,6 +906,69 @@ mod tests {
             let hdot = -2.0 * d.dot(&(u[0] - u[1]));
             assert!((hdot + rg * h).abs() < 1e-5, "rg {rg}: hdot {hdot}");
         }
+    }
+
+    #[test]
+    fn a_local_hold_holds_only_the_ends_of_uncertified_links() {
+        // Chain 0 - 1 - 2 - 3 on a 1.0 m disc: 0-1 at 0.5 m (certified), 1-2 at 1.1 m (not),
+        // 2-3 at 0.5 m, 3-4 at 0.6 m. Only the ends of 1-2 (robots 1 and 2) are held; the
+        // others keep their task's nominal controls.
+        let x = [
+            Vec2::new(-0.5, 0.0),
+            Vec2::new(0.0, 0.0),
+            Vec2::new(1.1, 0.0),
+            Vec2::new(1.6, 0.0),
+            Vec2::new(1.6, 0.6),
+        ];
+        let u_ref = [Vec2::new(0.0, 0.1); 5];
+        let p = ControlParams {
+            hold_task_while_uncertified: true,
+            hold_local: true,
+            fallback_range: 0.0,
+            candidate_range: 0.0,
+            ..ControlParams::default()
+        };
+        let n = 5;
+        let mut measured = vec![false; n * n];
+        for (a, b) in [(0, 1), (1, 2), (2, 3), (3, 4)] {
+            measured[a * n + b] = true;
+            measured[b * n + a] = true;
+        }
+        let mut planner = StepPlanner::new(n);
+        let mut u = [Vec2::zeros(); 5];
+        let mut rep = StepReport::default();
+        planner.step(
+            &mut DiscLinkModel { range: 1.0 },
+            &x,
+            &u_ref,
+            &measured,
+            &[],
+            &p,
+            &mut u,
+            &mut rep,
+        );
+        assert!(rep.task_held);
+        assert_eq!(planner.held[1], Vec2::zeros());
+        assert_eq!(planner.held[2], Vec2::zeros());
+        for i in [0, 3, 4] {
+            assert_eq!(planner.held[i], u_ref[i], "robot {i}");
+        }
+        // The whole-team hold zeroes everyone.
+        let p_team = ControlParams {
+            hold_local: false,
+            ..p
+        };
+        planner.step(
+            &mut DiscLinkModel { range: 1.0 },
+            &x,
+            &u_ref,
+            &measured,
+            &[],
+            &p_team,
+            &mut u,
+            &mut rep,
+        );
+        assert!(planner.held.iter().all(|h| *h == Vec2::zeros()));
     }
 
     #[test]

@@ -317,6 +317,9 @@ pub fn run(env: &Env, scenario: &Scenario, method: Method) -> anyhow::Result<Run
             &mut u,
             &mut report,
         );
+        if warming_up && scenario.task.warmup_still {
+            u.fill(Vec2::zeros());
+        }
 
         // 4. Metrics on the state this step acted on.
         let mut d_rr = f64::INFINITY;

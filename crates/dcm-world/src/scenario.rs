@@ -65,6 +65,10 @@ pub struct TaskParams {
     /// The robots hold still (u_ref = 0) for this long at the start while they measure, so
     /// the model can certify the starting links before anyone moves (s).
     pub warmup_s: f64,
+    /// During the warm-up the robots stand still (u = 0): no task and no restoration either.
+    /// The operator's start is the one configuration known to be connected; moving to
+    /// restore links before the model has data moves on guesses.
+    pub warmup_still: bool,
 }
 
 impl Default for TaskParams {
@@ -72,6 +76,7 @@ impl Default for TaskParams {
         Self {
             gain: 1.0,
             warmup_s: 0.0,
+            warmup_still: false,
         }
     }
 }

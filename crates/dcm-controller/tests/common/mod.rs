@@ -59,6 +59,7 @@ pub fn setup(method: Method) -> ControllerSetup {
         control,
         gain: 1.0,
         warmup_ns: 0,
+        warmup_still: false,
         // Robots 0 and 1 are pulled apart, robot 2 upwards.
         goals: vec![
             Vec2::new(-2.0, -0.3),

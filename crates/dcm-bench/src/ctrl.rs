@@ -697,7 +697,7 @@ pub fn run_cell_exact_ranking(
             Sample {
                 wall_us,
                 cpu_us,
-                own_us: wall_us,
+                own_us: f64::NAN,
                 times: report.times,
                 class: class(report.outcome, false),
                 rows: report.rows,

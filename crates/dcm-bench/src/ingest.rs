@@ -29,6 +29,9 @@ pub struct IngestResult {
     pub q: usize,
     /// `add` of a sample that is appended with an eviction.
     pub append_evict: Summary,
+    /// Its own time: the minimum of the add and [`OWN_REPEATS`] repeats of the same add on a
+    /// copy of the GP it started from (the work without the machine's stalls; Q <= 2000).
+    pub append_evict_own: Option<Summary>,
     /// `add` of a sample merged into an existing point.
     pub merge: Summary,
     /// `refresh` (alpha = K^-1 y) after one add.
@@ -92,6 +95,10 @@ pub fn refactor(gp: &OnlineGp) -> Result<Vec<f64>> {
 }
 
 /// Runs the ingest benchmark for every Q of `gp_sizes`.
+/// Repeats of each timed append + evict on a copy of the GP it started from.
+pub const OWN_REPEATS: usize = 2;
+
+/// Runs the ingest benchmark for each Q.
 pub fn run(
     env: &Env,
     gp_sizes: &[usize],
@@ -110,6 +117,8 @@ pub fn run(
         let pairs = scene::near_pairs(&team.x, scene::PAIR_RANGE);
         let rule = env.scenario.data;
         let (mut ae, mut mg, mut rf) = (vec![], vec![], vec![]);
+        let mut ae_own = vec![];
+        let own = q <= 2000;
         let mut tries = 0usize;
         while ae.len() < budget.adds && tries < 200 * budget.adds {
             tries += 1;
@@ -122,11 +131,24 @@ pub fn run(
             if !(r.is_finite() && r >= rule.psi) {
                 continue;
             }
+            let before = own.then(|| gp.clone());
             let t = Instant::now();
             let adm = gp.add(link_input(a, b), r - rule.eps)?;
             let el = t.elapsed().as_secs_f64() * 1e6;
             match adm {
-                Admission::AppendedWithEviction => ae.push(el),
+                Admission::AppendedWithEviction => {
+                    ae.push(el);
+                    if let Some(before) = &before {
+                        let mut best = el;
+                        for _ in 0..OWN_REPEATS {
+                            let mut again = before.clone();
+                            let t = Instant::now();
+                            again.add(link_input(a, b), r - rule.eps)?;
+                            best = best.min(t.elapsed().as_secs_f64() * 1e6);
+                        }
+                        ae_own.push(best);
+                    }
+                }
                 Admission::Merged(_) => mg.push(el),
                 Admission::Appended => {}
             }
@@ -200,6 +222,7 @@ pub fn run(
         let r = IngestResult {
             q,
             append_evict: Summary::of(&ae),
+            append_evict_own: own.then(|| Summary::of(&ae_own)),
             merge: Summary::of(&mg),
             refresh: Summary::of(&rf),
             refactor: Summary::of(&rfac),

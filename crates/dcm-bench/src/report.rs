@@ -123,16 +123,21 @@ pub fn render(dir: &Path) -> Result<String> {
     writeln!(md, "## Targets\n")?;
     writeln!(md, "| target | measured | verdict |\n|---|---|---|")?;
     for (n, q, lim) in TARGETS {
-        for (name, t) in [
-            ("production step, `Tick::run`", &step),
-            ("reference, not the target: exact ranking", &exact),
+        for (name, t, production) in [
+            ("production step, `Tick::run`", &step, true),
+            ("reference, not the target: exact ranking", &exact, false),
         ] {
             if let Some(t) = t
                 && let Some(r) = find(t, n, q)
             {
                 let p99 = t.num(r, "total_ms_p99");
                 let cpu = t.num(r, "cpu_ms_p99");
-                let own = t.num(r, "own_ms_p99");
+                // Own time is measured for the production step only.
+                let own = if production {
+                    t.num(r, "own_ms_p99")
+                } else {
+                    f64::NAN
+                };
                 let judge = |v: f64| {
                     if v <= lim {
                         format!("{}x margin", f(lim / v, 1))
@@ -169,15 +174,19 @@ pub fn render(dir: &Path) -> Result<String> {
         && let Some(r) = (0..t.rows.len()).find(|&r| t.num(r, "q") == 1000.0)
     {
         let p99 = t.num(r, "append_evict_ms_p99");
+        let own = t.num(r, "append_evict_own_ms_p99");
         let sp = t.num(r, "speedup");
         writeln!(
             md,
-            "| GP append + evict at Q = 1000: p99 <= 1 ms, >= 10x faster than refactorising | p99 {} ms, median {} ms; refactorising {} ms: {}x | {} |",
+            "| GP append + evict at Q = 1000: p99 <= 1 ms, >= 10x faster than refactorising | p99 {} ms, median {} ms; own time (min of 3 runs of the same add) p99 {} ms, max {} ms; refactorising {} ms: {}x | as measured: {}; own time: {} |",
             f(p99, 3),
             f(t.num(r, "append_evict_ms_p50"), 3),
+            f(own, 3),
+            f(t.num(r, "append_evict_own_ms_max"), 3),
             f(t.num(r, "refactor_ms_p50"), 1),
             f(sp, 0),
-            verdict(p99 <= 1.0 && sp >= 10.0)
+            verdict(p99 <= 1.0 && sp >= 10.0),
+            verdict(own <= 1.0 && sp >= 10.0)
         )?;
     }
     for (label, tab) in [("", &ipc), (", SCHED_FIFO", &ipc_rt)] {
@@ -208,13 +217,22 @@ pub fn render(dir: &Path) -> Result<String> {
         let first = &soak[1];
         let last = &soak[soak.len() - 1];
         let ratio = last.step.p99 / first.step.p99;
+        let p99s: Vec<f64> = soak[1..].iter().map(|m| m.step.p99 * 1e-3).collect();
+        let (lo, hi) = p99s
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(a, b), v| (a.min(*v), b.max(*v)));
         writeln!(
             md,
-            "| soak: p99 step in the last minute within 1.2x of minute 1 | minute 1: {} ms, minute {}: {} ms ({}x) | {} |",
+            "| soak: p99 step in the last minute within 1.2x of minute 1 | minute 1: {} ms, minute {}: {} ms ({}x); median {} -> {} ms ({}x); per-minute p99 ranges {}-{} ms over the run | {} |",
             f(first.step.p99 * 1e-3, 2),
             last.minute,
             f(last.step.p99 * 1e-3, 2),
             f(ratio, 2),
+            f(first.step.p50 * 1e-3, 2),
+            f(last.step.p50 * 1e-3, 2),
+            f(last.step.p50 / first.step.p50, 2),
+            f(lo, 1),
+            f(hi, 1),
             verdict(ratio <= 1.2)
         )?;
         let full = soak
@@ -399,16 +417,17 @@ pub fn render(dir: &Path) -> Result<String> {
         )?;
         writeln!(
             md,
-            "| Q | append+evict p50 | p99 | max | merge p50 | refresh p50 | refactorise p50 | p99 | speed-up | publish p50 | p99 | max | check p50 | copy p50 |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+            "| Q | append+evict p50 | p99 | max | own p99 | merge p50 | refresh p50 | refactorise p50 | p99 | speed-up | publish p50 | p99 | max | check p50 | copy p50 |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         )?;
         for r in 0..t.rows.len() {
             writeln!(
                 md,
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {}x | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {}x | {} | {} | {} | {} | {} |",
                 t.text(r, "q"),
                 f(t.num(r, "append_evict_ms_p50"), 3),
                 f(t.num(r, "append_evict_ms_p99"), 3),
                 f(t.num(r, "append_evict_ms_max"), 3),
+                f(t.num(r, "append_evict_own_ms_p99"), 3),
                 f(t.num(r, "merge_ms_p50"), 3),
                 f(t.num(r, "refresh_ms_p50"), 3),
                 f(t.num(r, "refactor_ms_p50"), 1),

@@ -292,6 +292,7 @@ pub fn ingest(env: &Env, opts: &Opts, gp_sizes: &[usize]) -> Result<Table> {
         &["q", "speedup"],
         &[
             "append_evict_ms",
+            "append_evict_own_ms",
             "merge_ms",
             "refresh_ms",
             "refactor_ms",
@@ -313,10 +314,11 @@ pub fn ingest(env: &Env, opts: &Opts, gp_sizes: &[usize]) -> Result<Table> {
     ingest::run(env, gp_sizes, budget, |r| {
         let speedup = r.refactor.p50 / r.append_evict.p50;
         println!(
-            "ingest Q={:4}: append+evict p50 {:.3} p99 {:.3} ms | merge p50 {:.3} ms | refresh p50 {:.3} ms | refactorise p50 {:.1} ms ({:.0}x) | publish p50 {:.3} p99 {:.3} ms | check {:.3} unpack {:.3} ms",
+            "ingest Q={:4}: append+evict p50 {:.3} p99 {:.3} ms (own p99 {:.3}) | merge p50 {:.3} ms | refresh p50 {:.3} ms | refactorise p50 {:.1} ms ({:.0}x) | publish p50 {:.3} p99 {:.3} ms | check {:.3} unpack {:.3} ms",
             r.q,
             r.append_evict.p50 * 1e-3,
             r.append_evict.p99 * 1e-3,
+            r.append_evict_own.map_or(f64::NAN, |s| s.p99 * 1e-3),
             r.merge.p50 * 1e-3,
             r.refresh.p50 * 1e-3,
             r.refactor.p50 * 1e-3,
@@ -329,6 +331,7 @@ pub fn ingest(env: &Env, opts: &Opts, gp_sizes: &[usize]) -> Result<Table> {
         let mut row = vec![r.q.to_string(), format!("{speedup:.1}")];
         for s in [
             &r.append_evict,
+            r.append_evict_own.as_ref().unwrap_or(&none),
             &r.merge,
             &r.refresh,
             &r.refactor,

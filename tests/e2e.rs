@@ -383,9 +383,12 @@ fn killing_the_controller_stops_every_robot_within_250_ms_of_the_last_command() 
     let dt_ms = (stopped_at.saturating_sub(last_cmd)) as f64 / 1e6;
     // The bridge stops the robots 250 ms after the last fresh command; what we can observe is
     // the telemetry that shows it: + one bridge period (20 ms) + one telemetry period (50 ms)
-    // + one physics tick (10 ms).
+    // + one physics tick (10 ms), + 100 ms for one stall of this shared VM (the host takes a
+    // vCPU away for up to ~100 ms a few times a minute: `dcm-bench report`'s stall probe) in
+    // any of the three processes on the way. A missing gate would show 3 s (the wait) here.
+    eprintln!("e2e controller kill: robots stopped {dt_ms:.0} ms after the last command");
     assert!(
-        dt_ms <= 250.0 + 20.0 + 50.0 + 10.0 + 20.0,
+        dt_ms <= 250.0 + 20.0 + 50.0 + 10.0 + 100.0,
         "robots stopped {dt_ms:.0} ms after the last command"
     );
     let now = monotonic_ns();

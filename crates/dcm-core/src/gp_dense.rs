@@ -874,23 +874,12 @@ mod tests {
     #[test]
     fn the_link_model_rows_are_the_bound_and_exact_when_asked() {
         let gp = filled(13, 300, 200);
-        let mut dense_gp = gp.clone();
-        let mut chol = vec![];
-        dense_gp.export_packed(&mut chol);
-        let alpha = dense_gp.alpha().to_vec();
-        let view = PackedGp {
-            x: dense_gp.inputs(),
-            alpha: &alpha,
-            chol: &chol,
-            sigma_f: gp.params().sigma_f,
-            length: gp.params().length,
-        };
         let form = BarrierForm::Lcb {
             beta: 2.0,
             margin: 1.0,
         };
         let mut model = DenseGpLinkModel::new(form, 200, 8);
-        model.gp.load(&view).unwrap();
+        model.gp = dense_of(&gp, 200, 8);
         let mut oracle = crate::link::GpLinkModel::new(gp.clone(), form, 64);
         let mut rng = ChaCha8Rng::seed_from_u64(8);
         let qs: Vec<LinkQuery> = (0..40)

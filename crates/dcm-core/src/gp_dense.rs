@@ -31,7 +31,7 @@ use faer::{Mat, Par};
 /// Largest local subset.
 pub const MAX_LOCAL: usize = 32;
 
-/// Cut-off of [`DenseGp::exact_mean`]: points with |x_i - x*|^2 / (2 l^2) above it are left
+/// Cut-off of [`DenseGp::mean_lower_bound`]: points with |x_i - x*|^2 / (2 l^2) above it are left
 /// out (their kernel is below sigma_f^2 e^-25 = 1.4e-11 sigma_f^2) and bounded instead.
 pub const MEAN_CUTOFF: f64 = 25.0;
 
@@ -437,8 +437,9 @@ impl DenseGp {
     /// mu = k(X, x*)^T alpha, O(Q), no solve, as a lower bound: the terms of points farther
     /// than the kernel's cut-off (k <= sigma_f^2 e^-MEAN_CUTOFF) are not summed (no exp) and
     /// their largest possible sum, sigma_f^2 e^-MEAN_CUTOFF sum |alpha_i|, is subtracted, so
-    /// the result is at most the exact mean and at most 1e-9 sum |alpha_i| below it.
-    pub fn exact_mean(&self, xs: &GpInput) -> (f64, [f64; 4]) {
+    /// the result is at most the exact mean and at most that much below it (3.5e-10
+    /// sum |alpha_i| at sigma_f = 5 dB).
+    pub fn mean_lower_bound(&self, xs: &GpInput) -> (f64, [f64; 4]) {
         let mut mean = 0.0;
         let mut tail = 0.0;
         let mut dmean = [0.0; 4];
@@ -460,8 +461,8 @@ impl DenseGp {
     }
 
     /// A conservative posterior for the QP's connectivity rows: the mean over the whole
-    /// active set ([`DenseGp::exact_mean`], O(Q), never above the exact mean) with the variance of the exact GP on the
-    /// subset `idx` ([`DenseGp::local`], O(m^3)). Conditioning on a subset of the observations
+    /// active set ([`DenseGp::mean_lower_bound`], O(Q), never above the exact mean) with the
+    /// variance of the exact GP on the subset `idx` ([`DenseGp::local`], O(m^3)). Conditioning on a subset of the observations
     /// never lowers the posterior variance, so `var >= ` the exact variance for any subset,
     /// and every barrier that decreases in the variance (both [`BarrierForm`]s) computed from
     /// it is a lower bound of the exact barrier: h_bound <= h. The gradient is the bound's own
@@ -469,7 +470,7 @@ impl DenseGp {
     /// whose safe set lies inside the exact one.
     pub fn bound(&self, xs: &GpInput, idx: &[usize]) -> Posterior {
         let mut p = self.local(xs, idx);
-        (p.mean, p.dmean) = self.exact_mean(xs);
+        (p.mean, p.dmean) = self.mean_lower_bound(xs);
         p
     }
 

@@ -63,8 +63,10 @@ pub struct ControllerConfig {
     /// SCHED_FIFO priority of the loop thread (1..=99; 0: a normal thread). Needs
     /// CAP_SYS_NICE or an RLIMIT_RTPRIO this high; refused, the loop runs normally and says so.
     pub realtime_priority: u8,
-    /// Lock the controller's memory (mlockall) so a tick never waits on a page fault. Needs
-    /// CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK; refused, it says so.
+    /// Lock the controller's memory (mlockall, current and future pages) so a tick never
+    /// waits on a page fault. Done only as root or with an unlimited RLIMIT_MEMLOCK (the
+    /// systemd unit sets it), since a finite limit could make a later allocation fail;
+    /// otherwise it says so and runs unlocked.
     pub lock_memory: bool,
 }
 

@@ -80,7 +80,7 @@ fn run(args: &Args) -> Result<()> {
     match rt.locked {
         Some(Ok(())) => tracing::info!("memory locked (mlockall)"),
         Some(Err(e)) => tracing::warn!(
-            "mlockall refused (errno {e}: needs CAP_IPC_LOCK or RLIMIT_MEMLOCK); pages may fault"
+            "memory not locked (errno {e}: needs root or an unlimited RLIMIT_MEMLOCK, e.g. the systemd unit's LimitMEMLOCK=infinity); pages may fault"
         ),
         None => {}
     }

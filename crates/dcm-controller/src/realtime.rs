@@ -36,11 +36,42 @@ pub fn apply(priority: u8, lock_memory: bool) -> RealtimeStatus {
         });
     }
     if lock_memory {
-        // SAFETY: plain syscall, flags are valid.
-        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
-        st.locked = Some(if rc == 0 { Ok(()) } else { Err(errno()) });
+        st.locked = Some(if may_lock_future(euid(), memlock_limit()) {
+            // SAFETY: plain syscall, flags are valid.
+            let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+            if rc == 0 { Ok(()) } else { Err(errno()) }
+        } else {
+            Err(libc::ENOMEM)
+        });
     }
     st
+}
+
+/// Whether locking the future pages is safe: with MCL_FUTURE every later mapping must fit
+/// under RLIMIT_MEMLOCK, so a finite limit could make an allocation fail mid-run (root and
+/// CAP_IPC_LOCK are not limited; the systemd unit sets `LimitMEMLOCK=infinity`). Only an
+/// unlimited lock limit or root qualifies.
+pub fn may_lock_future(euid: u32, memlock_limit: Option<u64>) -> bool {
+    euid == 0 || memlock_limit.is_none()
+}
+
+fn euid() -> u32 {
+    // SAFETY: geteuid cannot fail.
+    unsafe { libc::geteuid() }
+}
+
+/// The soft RLIMIT_MEMLOCK in bytes; `None` when unlimited.
+fn memlock_limit() -> Option<u64> {
+    let mut r = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: valid out-parameter.
+    let rc = unsafe { libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut r) };
+    if rc != 0 {
+        return Some(0);
+    }
+    (r.rlim_cur != libc::RLIM_INFINITY).then_some(r.rlim_cur)
 }
 
 /// The calling thread's scheduling policy and priority (tests, diagnostics).
@@ -55,6 +86,17 @@ pub fn current() -> (i32, i32) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn future_pages_are_locked_only_without_a_finite_lock_limit() {
+        assert!(may_lock_future(0, Some(8 << 20)), "root is not limited");
+        assert!(may_lock_future(1000, None), "an unlimited RLIMIT_MEMLOCK");
+        assert!(
+            !may_lock_future(1000, Some(64 << 20)),
+            "a finite limit could fail later maps"
+        );
+        assert!(!may_lock_future(1000, Some(0)));
+    }
 
     #[test]
     fn fifo_is_set_on_the_calling_thread_or_refused_with_an_errno() {

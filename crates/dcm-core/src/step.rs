@@ -772,11 +772,14 @@ mod tests {
                 ranked: vec![],
             };
             let (mut ma, mut mb) = (mk(), mk());
-            let pa = ControlParams {
+            let mut pa = ControlParams {
                 candidate_range: f64::INFINITY,
                 ranking_budget: 6,
                 ..ControlParams::default()
             };
+            // Unoptimised test builds next to other jobs: no QP may end on its time limit
+            // in one planner and not in the other.
+            pa.qp.time_limit = 10.0;
             let pb = ControlParams {
                 ranking_budget: 0,
                 ..pa

@@ -14,7 +14,7 @@ use dcm_controller::model::{ModelSlot, Offer};
 use dcm_controller::readings::ReadingTable;
 use dcm_controller::states::StateFault;
 use dcm_controller::tasks::{Goals, TaskReject};
-use dcm_controller::{Method, StopReason, Tick, TickInput, TickOutput};
+use dcm_controller::{ControllerSetup, Method, StopReason, Tick, TickInput, TickOutput};
 use dcm_core::Vec2;
 use dcm_core::gp::OnlineGp;
 use dcm_core::gp_dense::DenseGpLinkModel;
@@ -507,12 +507,12 @@ fn mccst_uses_the_disc_model_and_distance_candidates() {
     assert_eq!(tick.counters().prior_only, 0);
 }
 
-#[test]
-fn warm_up_holds_u_ref_at_zero_then_releases_it() {
-    let mut s = setup(Method::Dcm);
+/// Ticks at 0, 0.999 s and 1 s of a 1 s warm-up without a snapshot; `check(warming, out)`
+/// after each.
+fn warm_up_ticks(s: &mut ControllerSetup, mut check: impl FnMut(bool, &TickOutput)) {
     s.warmup_ns = 1_000_000_000;
     let readings = table();
-    let mut tick = Tick::new(&s);
+    let mut tick = Tick::new(s);
     let mut out = TickOutput::new(&s.ids);
     for (dt, warming) in [(0, true), (999_000_000, true), (1_000_000_000, false)] {
         let now = NOW + dt;
@@ -527,8 +527,15 @@ fn warm_up_holds_u_ref_at_zero_then_releases_it() {
         };
         tick.run(&input, &mut out);
         assert_eq!(out.warming_up, warming);
-        assert_eq!(out.u_ref.iter().all(|u| u.norm() == 0.0), warming);
+        check(warming, &out);
     }
+}
+
+#[test]
+fn warm_up_holds_u_ref_at_zero_then_releases_it() {
+    warm_up_ticks(&mut setup(Method::Dcm), |warming, out| {
+        assert_eq!(out.u_ref.iter().all(|u| u.norm() == 0.0), warming);
+    });
 }
 
 #[test]
@@ -536,30 +543,14 @@ fn warm_up_still_zeroes_every_command_including_restoration() {
     // Without a snapshot every link is uncertified, so the recovery QP would move the team;
     // with `warmup_still` the controls are zero until the warm-up ends, then it moves.
     let mut s = setup(Method::Dcm);
-    s.warmup_ns = 1_000_000_000;
     s.warmup_still = true;
-    let readings = table();
-    let mut tick = Tick::new(&s);
-    let mut out = TickOutput::new(&s.ids);
-    for (dt, warming) in [(0, true), (999_000_000, true), (1_000_000_000, false)] {
-        let now = NOW + dt;
-        let states = states(now);
-        let input = TickInput {
-            now_ns: now,
-            started: Instant::now(),
-            states: Some(&states),
-            model: None,
-            readings: &readings,
-            goals: &s.goals,
-        };
-        tick.run(&input, &mut out);
-        assert_eq!(out.warming_up, warming);
+    warm_up_ticks(&mut s, |warming, out| {
         assert_eq!(out.qp, Some(QpOutcome::Recovered));
         let still = out.u.iter().all(|u| u.norm() == 0.0);
         assert_eq!(still, warming, "{:?}", out.u);
         let wheels_still = out.commands.iter().all(|c| c.left == 0 && c.right == 0);
         assert_eq!(wheels_still, warming);
-    }
+    });
 }
 
 #[test]

@@ -310,26 +310,21 @@ impl StepPlanner {
         let m = self.pairs.len();
         self.ranked.clear();
         self.ranked.resize(2 * m, LinkEval::default());
-        if model.ranking_is_exact() || p.ranking_budget == 0 {
+        if model.ranking_is_exact() {
             for &(i, j) in &self.pairs {
                 self.queries.push(LinkQuery { tx: x[i], rx: x[j] });
                 self.queries.push(LinkQuery { tx: x[j], rx: x[i] });
             }
             model.eval_ranking(&self.queries, &mut self.ranked);
-            report.ranked_links = 2 * m;
-            if !model.ranking_is_exact() {
-                // Keep the cache current for a later switch to a budget.
-                for (k, &(i, j)) in self.pairs.iter().enumerate() {
-                    let key = i * n + j;
-                    self.rank_cache[key] = [self.ranked[2 * k], self.ranked[2 * k + 1]];
-                    self.rank_pos[key] = [x[i], x[j]];
-                    self.rank_valid[key] = true;
-                }
-            }
         } else {
-            self.rank_amortized(model, x, p.ranking_budget);
-            report.ranked_links = self.queries.len();
+            // Budget 0: no limit, every candidate is ranked afresh (carried by dx = 0).
+            let budget = match p.ranking_budget {
+                0 => usize::MAX,
+                b => b,
+            };
+            self.rank_amortized(model, x, budget);
         }
+        report.ranked_links = self.queries.len();
         self.is_exact.clear();
         self.exact.clear();
         if model.ranking_is_exact() {

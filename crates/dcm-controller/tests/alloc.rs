@@ -46,9 +46,13 @@ fn note(size: usize) {
     IN_HOOK.with(|h| h.set(true));
     BYTES.fetch_add(size as u64, Ordering::Relaxed);
     let bt = std::backtrace::Backtrace::force_capture().to_string();
-    if bt.contains("dcm_core::qp::") {
+    // Frames are matched by path or by source file: with line tables only, an inlined
+    // frame carries its bare name (`solve_once`) and its file, not its module path.
+    if bt.contains("dcm_core::qp::") || bt.contains("dcm-core/src/qp.rs") {
         INSIDE_QP.fetch_add(1, Ordering::Relaxed);
-    } else if bt.contains("iceoryx2::port::publisher::Publisher") && bt.contains("loan_uninit") {
+    } else if bt.contains("loan_uninit")
+        && (bt.contains("iceoryx2::port::publisher::Publisher") || bt.contains("port/publisher.rs"))
+    {
         INSIDE_LOAN.fetch_add(1, Ordering::Relaxed);
     } else {
         OUTSIDE.fetch_add(1, Ordering::Relaxed);

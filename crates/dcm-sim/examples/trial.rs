@@ -34,7 +34,47 @@ fn main() -> anyhow::Result<()> {
             m
         });
     println!("outcomes {outcomes:?}");
-    if let Some(f) = first {
+    if let Some(f) = first.filter(|&f| f > 0) {
+        // The true links that broke at the loss step and split the true graph.
+        use dcm_world::RssiField;
+        let eps = s.data.eps;
+        let (a, b) = (&r.records[f - 1], &r.records[f]);
+        let strong = |x: &[dcm_core::Vec2], i: usize, j: usize| {
+            env.smooth.rssi(x[i], x[j]) >= eps && env.smooth.rssi(x[j], x[i]) >= eps
+        };
+        let n = a.x.len();
+        let mut comp: Vec<usize> = (0..n).collect();
+        for _ in 0..n {
+            for i in 0..n {
+                for j in 0..n {
+                    if i != j && strong(&b.x, i, j) {
+                        let m = comp[i].min(comp[j]);
+                        comp[i] = m;
+                        comp[j] = m;
+                    }
+                }
+            }
+        }
+        for i in 0..n {
+            for j in i + 1..n {
+                if comp[i] != comp[j] && strong(&a.x, i, j) {
+                    let in_tree = a.report.tree.iter().any(|e| (e.a, e.b) == (i, j));
+                    println!(
+                        "broke {i}-{j}: d {:.2} -> {:.2} m, truth {:.2}/{:.2} -> {:.2}/{:.2} dB, \
+                         in tree {in_tree}, |u_{i}| {:.3} |u_{j}| {:.3}, task held {}",
+                        (a.x[i] - a.x[j]).norm(),
+                        (b.x[i] - b.x[j]).norm(),
+                        env.smooth.rssi(a.x[i], a.x[j]) - eps,
+                        env.smooth.rssi(a.x[j], a.x[i]) - eps,
+                        env.smooth.rssi(b.x[i], b.x[j]) - eps,
+                        env.smooth.rssi(b.x[j], b.x[i]) - eps,
+                        a.u[i].norm(),
+                        a.u[j].norm(),
+                        a.report.task_held
+                    );
+                }
+            }
+        }
         for rec in &r.records[f.saturating_sub(6)..(f + 3).min(r.records.len())] {
             let mut worst = vec![];
             for (e, (hab, hba)) in rec.report.tree.iter().zip(&rec.report.tree_h) {

@@ -142,6 +142,8 @@ pub struct Summary {
     pub lost_while_certified: usize,
     /// Steps whose tree had an uncertified link (h < 0).
     pub uncertified_steps: usize,
+    /// The tree was never certified: every step had a tree link with h < 0.
+    pub never_certified: bool,
     /// Median and max step time (s).
     pub step_time_median: f64,
     /// Largest step time (s).
@@ -190,6 +192,7 @@ impl RunResult {
             let t = &rec.report.times;
             times.push(t.links + t.tree + t.qp + rec.t_gp);
         }
+        s.never_certified = !r.is_empty() && s.uncertified_steps == r.len();
         times.sort_by(f64::total_cmp);
         s.step_time_median = times.get(times.len() / 2).copied().unwrap_or(0.0);
         s.step_time_max = times.last().copied().unwrap_or(0.0);

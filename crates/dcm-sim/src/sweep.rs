@@ -49,6 +49,8 @@ pub struct SweepRow {
     pub recovered_steps: usize,
     /// Steps where the robots were stopped (QP failure), over all trials.
     pub stopped_steps: usize,
+    /// Trials whose tree was never certified ([`Summary::never_certified`]).
+    pub never_certified: usize,
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -97,6 +99,7 @@ pub fn aggregate(trials: &[Trial], r_s: f64) -> Vec<SweepRow> {
                 .0,
                 recovered_steps: ts.iter().map(|t| t.summary.outcomes[1]).sum(),
                 stopped_steps: ts.iter().map(|t| t.summary.outcomes[2]).sum(),
+                never_certified: ts.iter().filter(|t| t.summary.never_certified).count(),
             }
         })
         .collect()
@@ -200,11 +203,11 @@ pub fn sweep(
 /// The sweep's Markdown table.
 pub fn markdown(rows: &[SweepRow]) -> String {
     let mut s = String::from(
-        "| method | N | trials | D_min (m) | min lambda_2 smooth | lost (smooth) | lost (nearest) | perturbation | progress | recovery steps | stop steps |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| method | N | trials | D_min (m) | min lambda_2 smooth | lost (smooth) | lost (nearest) | perturbation | progress | recovery steps | stop steps | never certified |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         s.push_str(&format!(
-            "| {} | {} | {} | {:.3} ± {:.3} | {:.3} ± {:.3} | {}/{} | {}/{} | {:.4} ± {:.4} | {:.0}% | {} | {} |\n",
+            "| {} | {} | {} | {:.3} ± {:.3} | {:.3} ± {:.3} | {}/{} | {}/{} | {:.4} ± {:.4} | {:.0}% | {} | {} | {}/{} |\n",
             r.method,
             r.n,
             r.trials,
@@ -220,8 +223,53 @@ pub fn markdown(rows: &[SweepRow]) -> String {
             r.perturbation.1,
             100.0 * r.progress,
             r.recovered_steps,
-            r.stopped_steps
+            r.stopped_steps,
+            r.never_certified,
+            r.trials
         ));
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trial(method: &str, n: usize, lost: usize, never: bool, start: f64, end: f64) -> Trial {
+        Trial {
+            n,
+            trial: 0,
+            method: method.into(),
+            summary: Summary {
+                d_min: 0.3,
+                disconnected_steps_smooth: lost,
+                never_certified: never,
+                goal_dist_start: start,
+                goal_dist_end: end,
+                ..Summary::default()
+            },
+        }
+    }
+
+    /// Counts and means against a hand-computed table of four trials in two groups.
+    #[test]
+    fn aggregate_counts_losses_and_never_certified_trials_per_group() {
+        let ts = [
+            trial("dcm", 5, 0, true, 2.0, 1.0),
+            trial("dcm", 5, 3, true, 2.0, 2.0),
+            trial("dcm", 5, 0, false, 4.0, 1.0),
+            trial("mccst-0.7", 5, 7, false, 2.0, 0.0),
+        ];
+        let rows = aggregate(&ts, 0.28);
+        assert_eq!(rows.len(), 2);
+        let dcm = &rows[0];
+        assert_eq!((dcm.method.as_str(), dcm.trials), ("dcm", 3));
+        assert_eq!((dcm.lost_smooth, dcm.never_certified), (1, 2));
+        // Progress: mean of 0.5, 0.0 and 0.75.
+        assert!((dcm.progress - 1.25 / 3.0).abs() < 1e-12);
+        let m = &rows[1];
+        assert_eq!((m.lost_smooth, m.never_certified, m.progress), (1, 0, 1.0));
+        let md = markdown(&rows);
+        assert!(md.contains("| 1/3 |") && md.contains("| 2/3 |"), "{md}");
+    }
 }

@@ -82,6 +82,8 @@ pub struct Controller {
     tasks_rejected: u64,
     overruns: u64,
     last_stop: Option<&'static str>,
+    /// Tick at which the task was last held for an uncertified tree link (None: not held).
+    held_since: Option<u64>,
     ports: Ports,
 }
 
@@ -115,6 +117,7 @@ impl Controller {
             tasks_rejected: 0,
             overruns: 0,
             last_stop: Some("start"),
+            held_since: None,
             ports,
         })
     }
@@ -304,6 +307,24 @@ impl Controller {
                 None => self.log.send(LogEvent::Resumed { tick }),
             }
             self.last_stop = stop;
+        }
+        let held = self.out.task_held && !self.out.warming_up && self.out.stop.is_none();
+        match (held, self.held_since) {
+            (true, None) => {
+                self.log.send(LogEvent::TaskHeld {
+                    tick,
+                    weakest: self.out.weakest_link,
+                });
+                self.held_since = Some(tick);
+            }
+            (false, Some(since)) if self.out.stop.is_none() => {
+                self.log.send(LogEvent::TaskReleased {
+                    tick,
+                    held_ticks: tick - since,
+                });
+                self.held_since = None;
+            }
+            _ => {}
         }
         if self.log.enabled() && tracing::enabled!(tracing::Level::DEBUG) {
             let (links_us, tree_us, qp_us) = TickLine::stage_us(&self.out.times);

@@ -129,6 +129,21 @@ pub enum LogEvent {
         /// The outcome reported.
         outcome: StepOutcome,
     },
+    /// After the warm-up, the step started holding the task: a tree link is not certified
+    /// (h < 0), so the team only restores it (logged on the change).
+    TaskHeld {
+        /// Tick number.
+        tick: u64,
+        /// The weakest tree link `[transmitter, receiver]` (robot ids) and its h (dB).
+        weakest: Option<([u16; 2], f64)>,
+    },
+    /// Every tree link is certified again; the task runs.
+    TaskReleased {
+        /// Tick number.
+        tick: u64,
+        /// Ticks the task was held.
+        held_ticks: u64,
+    },
     /// Commands flow (again).
     Resumed {
         /// Tick number.
@@ -280,7 +295,7 @@ pub fn write(e: &LogEvent) {
                 0.0
             };
             tracing::info!(
-                "{rate:.1} Hz | mode {}{} | deadline misses {} overruns {} | qp failures {} (infeasible {}, timeout {}, numerical {}) recoveries {} | stale-state stops {} | gp {} points seq {} age {} ms (snapshots ok {} rejected {}) | robots alive {}/{} | tick p50 {} us max {} us | readings {} rejected {} | ipc errors {} log dropped {}",
+                "{rate:.1} Hz | mode {}{} | deadline misses {} overruns {} | qp failures {} (infeasible {}, timeout {}, numerical {}) recoveries {} | task held {} ticks | stale-state stops {} | gp {} points seq {} age {} ms (snapshots ok {} rejected {}) | robots alive {}/{} | tick p50 {} us max {} us | readings {} rejected {} | ipc errors {} log dropped {}",
                 mode_name(s.mode),
                 s.stop.map(|r| format!(" ({r})")).unwrap_or_default(),
                 c.deadline_misses,
@@ -290,6 +305,7 @@ pub fn write(e: &LogEvent) {
                 c.qp_timeout,
                 c.qp_numerical_error,
                 c.recoveries,
+                c.task_held,
                 c.stale_states,
                 s.gp_size,
                 s.model_seq,
@@ -322,6 +338,16 @@ pub fn write(e: &LogEvent) {
             outcome,
         } => tracing::warn!("tick {tick}: stopping the team ({reason}; outcome {outcome:?})"),
         LogEvent::Resumed { tick } => tracing::info!("tick {tick}: sending commands (mode normal)"),
+        LogEvent::TaskHeld { tick, weakest } => match weakest {
+            Some(([a, b], h)) => tracing::warn!(
+                "tick {tick}: task held: tree link {a} -> {b} is not certified (h = {h:.2} dB); \
+                 the team restores it before moving on"
+            ),
+            None => tracing::warn!("tick {tick}: task held: a tree link is not certified"),
+        },
+        LogEvent::TaskReleased { tick, held_ticks } => tracing::info!(
+            "tick {tick}: every tree link certified; task resumed after {held_ticks} held tick(s)"
+        ),
         LogEvent::Overrun { tick, missed } => {
             tracing::warn!("tick {tick} overran its period: {missed} tick(s) skipped")
         }
@@ -365,6 +391,18 @@ mod tests {
             tick: 1,
             reason: StopReason::Deadline { elapsed_us: 5 },
             outcome: StepOutcome::FallbackStop,
+        });
+        write(&LogEvent::TaskHeld {
+            tick: 2,
+            weakest: Some(([3, 4], -1.5)),
+        });
+        write(&LogEvent::TaskHeld {
+            tick: 2,
+            weakest: None,
+        });
+        write(&LogEvent::TaskReleased {
+            tick: 3,
+            held_ticks: 1,
         });
     }
 }

@@ -119,6 +119,8 @@ pub struct TickCounters {
     pub saturated: u64,
     /// Snapshots the evaluation layout could not take (the last good one stayed).
     pub model_load_errors: u64,
+    /// Ticks after the warm-up whose step held the task for an uncertified tree link.
+    pub task_held: u64,
 }
 
 /// What one tick produced. Every vector has one entry per robot (team order) and is reused.
@@ -160,6 +162,12 @@ pub struct TickOutput {
     pub robots_alive: usize,
     /// True while the warm-up holds u_ref at zero.
     pub warming_up: bool,
+    /// True when the step held the task because a tree link is not certified
+    /// (`control.hold_task_while_uncertified`): the team only restores that link.
+    pub task_held: bool,
+    /// The tree link with the smallest barrier value over both directions, as robot ids
+    /// `[transmitter, receiver]` of that direction, and the value (dB; h < 0: not certified).
+    pub weakest_link: Option<([u16; 2], f64)>,
 }
 
 impl TickOutput {
@@ -185,6 +193,8 @@ impl TickOutput {
             gp_size: 0,
             robots_alive: 0,
             warming_up: false,
+            task_held: false,
+            weakest_link: None,
         };
         out.set_stop(
             StepOutcome::NoInput,
@@ -395,6 +405,8 @@ impl Tick {
         out.rows = [0; 3];
         out.times = StageTimes::default();
         out.warming_up = false;
+        out.task_held = false;
+        out.weakest_link = None;
         out.robots_alive = count_alive(&self.ids, input.states);
         match (self.method, input.model) {
             (Method::Dcm, Some(m)) => {
@@ -497,9 +509,21 @@ impl Tick {
         out.slack = self.report.slack;
         out.rows = self.report.rows;
         out.times = self.report.times;
-        for e in &self.report.tree {
+        out.task_held = self.report.task_held;
+        if out.task_held && !out.warming_up {
+            self.counters.task_held += 1;
+        }
+        for (e, &(hab, hba)) in self.report.tree.iter().zip(&self.report.tree_h) {
             if let (Some(&a), Some(&b)) = (self.ids.get(e.a), self.ids.get(e.b)) {
                 out.tree.push([a, b]);
+                let (link, h) = if hab <= hba {
+                    ([a, b], hab)
+                } else {
+                    ([b, a], hba)
+                };
+                if out.weakest_link.is_none_or(|(_, w)| h < w) {
+                    out.weakest_link = Some((link, h));
+                }
             }
         }
 

@@ -620,3 +620,57 @@ fn bound_rows_are_below_the_exact_barrier_and_the_commands_satisfy_them() {
         assert!(row.slack(&out.u) >= -1e-6, "{row:?}");
     }
 }
+
+/// The operator's view of the hold: with the disc model, h = R_c^2 - d^2 on every tree
+/// link (both directions), so the weakest link and whether the task is held follow from
+/// the positions alone. The pairs are 0.60-0.71 m apart: R_c = 0.75 m certifies them all;
+/// R_c = 0.58 m with a 15 cm edge tolerance keeps them as edges, none certified (h < 0).
+#[test]
+fn the_tick_reports_the_hold_and_the_weakest_tree_link() {
+    let pts = [
+        Vec2::new(0.0, 0.0),
+        Vec2::new(0.6, 0.0),
+        Vec2::new(0.25, 0.62),
+    ];
+    let mut states = states(NOW);
+    for st in &mut states {
+        let i = usize::from(st.id);
+        let pose = axle_for(pts[i], HEADINGS[i]);
+        (st.x, st.y) = (pose.pos.x, pose.pos.y);
+    }
+    let (x, _) = Oracle::points(&states);
+    for (range, held) in [(0.75, false), (0.58, true)] {
+        let mut s = setup(Method::Mccst {
+            range,
+            tolerance: 0.15,
+        });
+        s.control.hold_task_while_uncertified = true;
+        let readings = ReadingTable::new(&[0, 1, 2]);
+        let mut tick = Tick::new(&s);
+        let mut out = TickOutput::new(&s.ids);
+        for k in 1..=3u64 {
+            let input = TickInput {
+                now_ns: NOW + k,
+                started: Instant::now(),
+                states: Some(&states),
+                model: None,
+                readings: &readings,
+                goals: &s.goals,
+            };
+            tick.run(&input, &mut out);
+            assert_eq!(out.task_held, held, "R_c {range}");
+            let ((link, h), tree) = (out.weakest_link.expect("a tree"), &out.tree);
+            let hs: Vec<f64> = tree
+                .iter()
+                .map(|&[a, b]| range * range - (x[a as usize] - x[b as usize]).norm_squared())
+                .collect();
+            let want = hs.iter().copied().fold(f64::INFINITY, f64::min);
+            let most = hs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            assert!(most - want > 1e-4, "tree links of distinct h: {hs:?}");
+            assert!((h - want).abs() < 1e-9, "weakest h {h} vs {want}");
+            assert!(tree.iter().any(|&[a, b]| [a, b] == link || [b, a] == link));
+            assert_eq!(h < 0.0, held);
+            assert_eq!(tick.counters().task_held, if held { k } else { 0 });
+        }
+    }
+}

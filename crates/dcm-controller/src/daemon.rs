@@ -42,6 +42,9 @@ pub const SHUTDOWN_REPEATS: usize = 3;
 /// Pause between the shutdown stops.
 pub const SHUTDOWN_GAP: Duration = Duration::from_millis(20);
 
+/// A task hold (an uncertified tree link) lasting this long (s) is logged as a warning.
+pub const HELD_WARN_S: f64 = 10.0;
+
 /// Times of the last tick's stages (us).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct LoopTimes {
@@ -84,6 +87,8 @@ pub struct Controller {
     last_stop: Option<&'static str>,
     /// Tick at which the task was last held for an uncertified tree link (None: not held).
     held_since: Option<u64>,
+    /// A hold this long (ticks; [`HELD_WARN_S`]) is logged again as a warning.
+    held_warn_ticks: u64,
     ports: Ports,
 }
 
@@ -118,6 +123,7 @@ impl Controller {
             overruns: 0,
             last_stop: Some("start"),
             held_since: None,
+            held_warn_ticks: (HELD_WARN_S * 1e9 / setup.timing.period_ns.max(1) as f64) as u64,
             ports,
         })
     }
@@ -314,8 +320,16 @@ impl Controller {
                 self.log.send(LogEvent::TaskHeld {
                     tick,
                     weakest: self.out.weakest_link,
+                    held_ticks: 0,
                 });
                 self.held_since = Some(tick);
+            }
+            (true, Some(since)) if tick - since == self.held_warn_ticks => {
+                self.log.send(LogEvent::TaskHeld {
+                    tick,
+                    weakest: self.out.weakest_link,
+                    held_ticks: tick - since,
+                });
             }
             (false, Some(since)) if self.out.stop.is_none() => {
                 self.log.send(LogEvent::TaskReleased {

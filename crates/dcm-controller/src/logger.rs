@@ -129,13 +129,17 @@ pub enum LogEvent {
         /// The outcome reported.
         outcome: StepOutcome,
     },
-    /// After the warm-up, the step started holding the task: a tree link is not certified
-    /// (h < 0), so the team only restores it (logged on the change).
+    /// After the warm-up, the step holds the task: a tree link is not certified (h < 0), so
+    /// the team only restores it. Logged when the hold starts (info: holds of a few ticks
+    /// are the method at work) and once more, as a warning, when it has lasted
+    /// [`crate::daemon::HELD_WARN_S`].
     TaskHeld {
         /// Tick number.
         tick: u64,
         /// The weakest tree link `[transmitter, receiver]` (robot ids) and its h (dB).
         weakest: Option<([u16; 2], f64)>,
+        /// Ticks held so far (0: the hold starts).
+        held_ticks: u64,
     },
     /// Every tree link is certified again; the task runs.
     TaskReleased {
@@ -338,13 +342,26 @@ pub fn write(e: &LogEvent) {
             outcome,
         } => tracing::warn!("tick {tick}: stopping the team ({reason}; outcome {outcome:?})"),
         LogEvent::Resumed { tick } => tracing::info!("tick {tick}: sending commands (mode normal)"),
-        LogEvent::TaskHeld { tick, weakest } => match weakest {
-            Some(([a, b], h)) => tracing::warn!(
-                "tick {tick}: task held: tree link {a} -> {b} is not certified (h = {h:.2} dB); \
-                 the team restores it before moving on"
-            ),
-            None => tracing::warn!("tick {tick}: task held: a tree link is not certified"),
-        },
+        LogEvent::TaskHeld {
+            tick,
+            weakest,
+            held_ticks,
+        } => {
+            let link = match weakest {
+                Some(([a, b], h)) => {
+                    format!("tree link {a} -> {b} is not certified (h = {h:.2} dB)")
+                }
+                None => "a tree link is not certified".to_string(),
+            };
+            if *held_ticks == 0 {
+                tracing::info!("tick {tick}: task held: {link}; the team restores it");
+            } else {
+                tracing::warn!(
+                    "tick {tick}: task held for {held_ticks} ticks: {link}; a team that stays \
+                     held started in links too weak to certify (see deploy/systemd/README.md)"
+                );
+            }
+        }
         LogEvent::TaskReleased { tick, held_ticks } => tracing::info!(
             "tick {tick}: every tree link certified; task resumed after {held_ticks} held tick(s)"
         ),
@@ -395,10 +412,12 @@ mod tests {
         write(&LogEvent::TaskHeld {
             tick: 2,
             weakest: Some(([3, 4], -1.5)),
+            held_ticks: 0,
         });
         write(&LogEvent::TaskHeld {
             tick: 2,
             weakest: None,
+            held_ticks: 200,
         });
         write(&LogEvent::TaskReleased {
             tick: 3,

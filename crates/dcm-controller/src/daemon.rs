@@ -18,6 +18,7 @@ use dcm_msgs::ports::IpcSample;
 use dcm_msgs::{CommandMode, Message, ModelSnapshot, MsgError, StepOutcome, monotonic_ns};
 
 use crate::error::ControllerError;
+use crate::hold::{HoldChange, HoldTracker};
 use crate::ipc::{NODE_NAME, Ports};
 use crate::logger::{LogEvent, LogSender, Summary, TickLine};
 use crate::model::{ModelSlot, Offer};
@@ -85,10 +86,8 @@ pub struct Controller {
     tasks_rejected: u64,
     overruns: u64,
     last_stop: Option<&'static str>,
-    /// Tick at which the task was last held for an uncertified tree link (None: not held).
-    held_since: Option<u64>,
-    /// A hold this long (ticks; [`HELD_WARN_S`]) is logged again as a warning.
-    held_warn_ticks: u64,
+    /// Task holds for the log ([`HELD_WARN_S`]).
+    holds: HoldTracker,
     ports: Ports,
 }
 
@@ -122,8 +121,9 @@ impl Controller {
             tasks_rejected: 0,
             overruns: 0,
             last_stop: Some("start"),
-            held_since: None,
-            held_warn_ticks: (HELD_WARN_S * 1e9 / setup.timing.period_ns.max(1) as f64) as u64,
+            holds: HoldTracker::new(
+                (HELD_WARN_S * 1e9 / setup.timing.period_ns.max(1) as f64) as u64,
+            ),
             ports,
         })
     }
@@ -314,31 +314,23 @@ impl Controller {
             }
             self.last_stop = stop;
         }
-        let held = self.out.task_held && !self.out.warming_up && self.out.stop.is_none();
-        match (held, self.held_since) {
-            (true, None) => {
-                self.log.send(LogEvent::TaskHeld {
-                    tick,
-                    weakest: self.out.weakest_link,
-                    held_ticks: 0,
-                });
-                self.held_since = Some(tick);
+        let held = self.out.task_held && !self.out.warming_up;
+        let weakest = self.out.weakest_link;
+        match self.holds.update(tick, held, self.out.stop.is_some()) {
+            Some(HoldChange::Started) => self.log.send(LogEvent::TaskHeld {
+                tick,
+                weakest,
+                held_ticks: 0,
+            }),
+            Some(HoldChange::Long(held_ticks)) => self.log.send(LogEvent::TaskHeld {
+                tick,
+                weakest,
+                held_ticks,
+            }),
+            Some(HoldChange::Ended(held_ticks)) => {
+                self.log.send(LogEvent::TaskReleased { tick, held_ticks })
             }
-            (true, Some(since)) if tick - since == self.held_warn_ticks => {
-                self.log.send(LogEvent::TaskHeld {
-                    tick,
-                    weakest: self.out.weakest_link,
-                    held_ticks: tick - since,
-                });
-            }
-            (false, Some(since)) if self.out.stop.is_none() => {
-                self.log.send(LogEvent::TaskReleased {
-                    tick,
-                    held_ticks: tick - since,
-                });
-                self.held_since = None;
-            }
-            _ => {}
+            None => {}
         }
         if self.log.enabled() && tracing::enabled!(tracing::Level::DEBUG) {
             let (links_us, tree_us, qp_us) = TickLine::stage_us(&self.out.times);

@@ -46,6 +46,7 @@
 
 pub mod daemon;
 pub mod error;
+pub mod hold;
 pub mod ipc;
 pub mod logger;
 pub mod model;

@@ -317,12 +317,7 @@ impl Controller {
         let held = self.out.task_held && !self.out.warming_up;
         let weakest = self.out.weakest_link;
         match self.holds.update(tick, held, self.out.stop.is_some()) {
-            Some(HoldChange::Started) => self.log.send(LogEvent::TaskHeld {
-                tick,
-                weakest,
-                held_ticks: 0,
-            }),
-            Some(HoldChange::Long(held_ticks)) => self.log.send(LogEvent::TaskHeld {
+            Some(HoldChange::Held(held_ticks)) => self.log.send(LogEvent::TaskHeld {
                 tick,
                 weakest,
                 held_ticks,

@@ -6,10 +6,9 @@
 /// A change worth a log line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum HoldChange {
-    /// The hold starts at this tick.
-    Started,
-    /// The hold has lasted this many ticks (the warning threshold).
-    Long(u64),
+    /// The task is held and has been for this many ticks: 0 when the hold starts, the
+    /// warning threshold when it has lasted long.
+    Held(u64),
     /// The hold ended after this many ticks.
     Ended(u64),
 }
@@ -39,10 +38,10 @@ impl HoldTracker {
         match (held, self.since) {
             (true, None) => {
                 self.since = Some(tick);
-                Some(HoldChange::Started)
+                Some(HoldChange::Held(0))
             }
             (true, Some(since)) if tick.saturating_sub(since) == self.warn_after => {
-                Some(HoldChange::Long(self.warn_after))
+                Some(HoldChange::Held(self.warn_after))
             }
             (false, Some(since)) => {
                 self.since = None;
@@ -73,10 +72,10 @@ mod tests {
         assert_eq!(
             got,
             vec![
-                (3, HoldChange::Started),
-                (7, HoldChange::Long(4)),
+                (3, HoldChange::Held(0)),
+                (7, HoldChange::Held(4)),
                 (10, HoldChange::Ended(7)),
-                (12, HoldChange::Started),
+                (12, HoldChange::Held(0)),
                 (14, HoldChange::Ended(2)),
             ]
         );

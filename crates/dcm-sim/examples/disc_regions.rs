@@ -85,5 +85,39 @@ fn main() -> anyhow::Result<()> {
             100 * ok3 / tot
         );
     }
+    // How fast the smooth truth changes over one control step (both robots move 1 cm,
+    // alpha dt = 0.2 m/s x 0.05 s), over free pairs 0.3-1.0 m apart near eps (within 3 dB).
+    let mut jumps = vec![];
+    while jumps.len() < 20000 {
+        let p = Vec2::new(
+            rng.random_range(b.min.x..b.max.x),
+            rng.random_range(b.min.y..b.max.y),
+        );
+        let th: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+        let q = p + rng.random_range(0.3..1.0) * Vec2::new(th.cos(), th.sin());
+        if !env.map.is_free(p) || !env.map.is_free(q) {
+            continue;
+        }
+        let r0 = env.smooth.rssi(p, q);
+        if (r0 - eps).abs() > 3.0 {
+            continue;
+        }
+        let mut dir = || {
+            let a: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            0.01 * Vec2::new(a.cos(), a.sin())
+        };
+        let (dp, dq) = (dir(), dir());
+        jumps.push((env.smooth.rssi(p + dp, q + dq) - r0).abs());
+    }
+    jumps.sort_by(f64::total_cmp);
+    let at = |f: f64| jumps[((jumps.len() - 1) as f64 * f) as usize];
+    let over = jumps.iter().filter(|&&j| j > 0.5).count();
+    println!(
+        "one 1 cm step near eps: |dR| median {:.2} dB, p99 {:.2}, max {:.2}; > 0.5 dB in {:.2}% of steps",
+        at(0.5),
+        at(0.99),
+        at(1.0),
+        100.0 * over as f64 / jumps.len() as f64
+    );
     Ok(())
 }

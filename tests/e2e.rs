@@ -6,11 +6,12 @@
 //!
 //! The stacks run one at a time (a lock): each one alone uses both cores of a small machine.
 
+use dcm_bench::stack::Proc;
 use dcm_msgs::ports::DcmNode;
 use dcm_msgs::types::{CommandMode, ControllerStatus, ModelSnapshot, RobotStates, WheelCommands};
 use dcm_msgs::{monotonic_ns, services::unique_prefix};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
@@ -65,7 +66,7 @@ struct Stack {
     site: PathBuf,
     prefix: String,
     base: u16,
-    procs: Vec<(&'static str, Child)>,
+    procs: Vec<Proc>,
 }
 
 impl Stack {
@@ -103,32 +104,31 @@ impl Stack {
             .append(true)
             .open(self.dir.join(format!("{name}.log")))
             .unwrap();
-        let mut cmd = Command::new(bins().join(name));
-        if name == "dcm-fleet" {
-            cmd.args([
-                "--base",
-                &format!("127.0.0.1:{}", self.base),
-                "--scenario",
-                &format!("{ROOT}/config/paper-5.toml"),
-                "--world",
-                &format!("{ROOT}/data/dcm-rssi"),
-                "--bind-ip",
-                "127.0.0.1",
-                "--base-port",
-                &(self.base + 1).to_string(),
-                "--record",
-                &self.dir.join("fleet").display().to_string(),
-            ]);
+        let args = if name == "dcm-fleet" {
+            vec![
+                "--base".to_string(),
+                format!("127.0.0.1:{}", self.base),
+                "--scenario".into(),
+                format!("{ROOT}/config/paper-5.toml"),
+                "--world".into(),
+                format!("{ROOT}/data/dcm-rssi"),
+                "--bind-ip".into(),
+                "127.0.0.1".into(),
+                "--base-port".into(),
+                (self.base + 1).to_string(),
+                "--record".into(),
+                self.dir.join("fleet").display().to_string(),
+            ]
         } else {
-            cmd.args(["--site", &self.site.display().to_string()]);
-        }
-        let child = cmd
-            .stdout(Stdio::from(log.try_clone().unwrap()))
-            .stderr(Stdio::from(log))
-            .spawn()
-            .unwrap();
-        self.procs.retain(|(n, _)| *n != name);
-        self.procs.push((name, child));
+            vec!["--site".to_string(), self.site.display().to_string()]
+        };
+        let p = Proc::start(&bins(), name, &args, log).unwrap();
+        self.procs.retain(|q| q.name != name);
+        self.procs.push(p);
+    }
+
+    fn proc(&mut self, name: &str) -> &mut Proc {
+        self.procs.iter_mut().find(|p| p.name == name).unwrap()
     }
 
     fn start_all(&mut self) {
@@ -137,33 +137,16 @@ impl Stack {
         }
     }
 
-    fn signal(&mut self, name: &str, sig: libc::c_int) {
-        let (_, c) = self.procs.iter().find(|(n, _)| *n == name).unwrap();
-        // SAFETY: kill(2) on our own child.
-        unsafe {
-            libc::kill(c.id() as libc::pid_t, sig);
-        }
-    }
-
-    /// SIGTERM and wait; the exit code.
+    /// SIGTERM and wait; the exit code (-1 when a signal ended it), None when it had to be
+    /// killed after 10 s.
     fn term(&mut self, name: &str) -> Option<i32> {
-        self.signal(name, libc::SIGTERM);
-        let (_, c) = self.procs.iter_mut().find(|(n, _)| *n == name).unwrap();
-        let t0 = Instant::now();
-        while t0.elapsed() < Duration::from_secs(10) {
-            if let Ok(Some(st)) = c.try_wait() {
-                return st.code();
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = c.kill();
-        None
+        self.proc(name).terminate(Duration::from_secs(10)).ok()
     }
 
     fn kill9(&mut self, name: &str) {
-        self.signal(name, libc::SIGKILL);
-        let (_, c) = self.procs.iter_mut().find(|(n, _)| *n == name).unwrap();
-        let _ = c.wait();
+        let p = self.proc(name);
+        let _ = p.signal(libc::SIGKILL);
+        let _ = p.child.wait();
     }
 
     fn log(&self, name: &str) -> String {
@@ -187,9 +170,9 @@ impl Stack {
 
 impl Drop for Stack {
     fn drop(&mut self) {
-        for (_, c) in self.procs.iter_mut() {
-            let _ = c.kill();
-            let _ = c.wait();
+        for p in self.procs.iter_mut() {
+            let _ = p.child.kill();
+            let _ = p.child.wait();
         }
     }
 }

@@ -18,13 +18,14 @@ use std::time::{Duration, Instant};
 
 use dcm_controller::model::ModelRef;
 use dcm_controller::readings::ReadingTable;
-use dcm_controller::setup::{ControllerSetup, GpPrior, Method, Timing};
+use dcm_controller::setup::{ControllerSetup, Timing};
 use dcm_controller::{Tick, TickInput, TickOutput};
 use dcm_core::Vec2;
 use dcm_core::gp::OnlineGp;
 use dcm_core::gp_dense::DenseGpLinkModel;
-use dcm_core::gp_view::PackedGp;
+use dcm_core::gp_view::PackedGpBuf;
 use dcm_core::link::{LinkEval, LinkModel, LinkQuery};
+use dcm_core::policy::{Method, Planner};
 use dcm_core::qp::QpOutcome;
 use dcm_core::step::{StageTimes, StepPlanner, StepReport, goal_seeking};
 use dcm_core::unicycle::{DriveParams, WheelCommand, wheel_command};
@@ -146,25 +147,16 @@ pub struct CellResult {
 /// effectively off so every tick runs to the wheel mapping.
 pub fn setup(env: &Env, team: &Team, max_gp_points: usize) -> ControllerSetup {
     let s = &env.scenario;
-    let mut control = s.control;
-    control.r_obs = s.obstacle_radius();
+    let mut spec = s.method_spec(Planner::Deployed);
+    spec.method = Method::Dcm;
+    spec.task.warmup_s = 0.0;
+    spec.task.warmup_still = false;
+    spec.max_gp_points = max_gp_points;
     ControllerSetup {
         ids: (0..team.len() as u16).collect(),
-        method: Method::Dcm,
-        control,
-        gain: s.task.gain,
-        warmup_ns: 0,
-        warmup_still: false,
+        spec,
         goals: team.goals.clone(),
         obstacles: env.obstacles.clone(),
-        eps: s.data.eps,
-        evaluation: s.evaluation,
-        prior: GpPrior {
-            sigma_f: s.gp.sigma_f,
-            length: s.gp.length,
-            form: s.barrier,
-            mean: s.data.prior,
-        },
         drive: DriveParams::default(),
         timing: Timing {
             period_ns: 50_000_000,
@@ -174,63 +166,29 @@ pub fn setup(env: &Env, team: &Team, max_gp_points: usize) -> ControllerSetup {
             reading_max_age_ns: 1_000_000_000,
             reading_future_ns: 100_000_000,
         },
-        max_gp_points,
     }
 }
 
 /// The controller's link model for `setup` (the same construction as `Tick::new`), loaded
 /// with `packed`.
 pub fn link_model(setup: &ControllerSetup, packed: &Packed) -> DenseGpLinkModel {
-    let mut m = DenseGpLinkModel::new(
-        setup.prior.form,
-        setup.max_gp_points.max(1),
-        setup.link_chunk(),
-    )
-    .with_prior(setup.prior.mean, setup.eps)
-    .with_evaluation(setup.evaluation);
+    let spec = &setup.spec;
+    let mut m = DenseGpLinkModel::new(spec.barrier, spec.max_gp_points.max(1), setup.link_chunk())
+        .with_prior(spec.prior, spec.eps)
+        .with_evaluation(spec.evaluation);
     m.gp.load(&packed.view())
         .expect("the layout is sized for the snapshot");
     m
 }
 
 /// The packed arrays the controller reads from the snapshot.
-pub struct Packed {
-    /// Inputs.
-    pub x: Vec<[f64; 4]>,
-    /// alpha.
-    pub alpha: Vec<f64>,
-    /// Packed L.
-    pub chol: Vec<f64>,
-    /// Kernel sigma_f.
-    pub sigma_f: f64,
-    /// Kernel length.
-    pub length: f64,
-}
+pub type Packed = PackedGpBuf;
 
-impl Packed {
-    /// Exports `gp` as ingest does.
-    pub fn of(gp: &mut OnlineGp) -> Packed {
-        let mut chol = vec![];
-        gp.export_packed(&mut chol);
-        Packed {
-            x: gp.inputs().to_vec(),
-            alpha: gp.alpha().to_vec(),
-            chol,
-            sigma_f: gp.params().sigma_f,
-            length: gp.params().length,
-        }
-    }
-
-    /// The view.
-    pub fn view(&self) -> PackedGp<'_> {
-        PackedGp {
-            x: &self.x,
-            alpha: &self.alpha,
-            chol: &self.chol,
-            sigma_f: self.sigma_f,
-            length: self.length,
-        }
-    }
+/// Exports `gp` as ingest does.
+pub fn packed_of(gp: &mut OnlineGp) -> Packed {
+    let mut p = PackedGpBuf::default();
+    p.fill(gp);
+    p
 }
 
 /// A link model whose ranking is the exact posterior (every candidate edge evaluated
@@ -487,7 +445,7 @@ pub fn run_cell(
     let mut rq: Vec<LinkQuery> = Vec::with_capacity(n * n);
     let mut re: Vec<LinkEval> = Vec::with_capacity(n * n);
     let mut prev_tree = vec![false; n * n];
-    let range2 = setup.control.candidate_range.powi(2);
+    let range2 = setup.spec.control.candidate_range.powi(2);
     let mut samples = Vec::with_capacity(n * n);
     let mut result = drive(
         env,
@@ -603,7 +561,7 @@ pub fn run_cell(
             }
         },
     );
-    if setup.evaluation.row_points > 0 {
+    if setup.spec.evaluation.row_points > 0 {
         // The rows' bound is O(Q) + O(m^3) per link: no 2 Q^2-flop throughput to report.
         result.exact_gflops = f64::NAN;
     }
@@ -679,7 +637,7 @@ pub fn run_cell_exact_ranking(
                 &u_ref,
                 &measured,
                 &setup.obstacles,
-                &setup.control,
+                &setup.spec.control,
                 u,
                 &mut report,
             );
@@ -782,7 +740,7 @@ pub fn quality(env: &Env, team: &Team, packed: &Packed, ticks: usize, seed: u64)
             &u_ref,
             &measured,
             &setup.obstacles,
-            &setup.control,
+            &setup.spec.control,
             &mut u,
             &mut rep_e,
         );
@@ -792,7 +750,7 @@ pub fn quality(env: &Env, team: &Team, packed: &Packed, ticks: usize, seed: u64)
             &u_ref,
             &measured,
             &setup.obstacles,
-            &setup.control,
+            &setup.spec.control,
             &mut u2,
             &mut rep_p,
         );
@@ -842,7 +800,7 @@ mod tests {
         let env = Env::load().unwrap();
         let team = scene::team(&env, 5, 11);
         let (mut gp, _) = scene::filled_gp(&env, &team, 80, 2).unwrap();
-        let packed = Packed::of(&mut gp);
+        let packed = packed_of(&mut gp);
         let budget = CellBudget {
             max_ticks: 4,
             min_ticks: 4,
@@ -870,7 +828,7 @@ mod tests {
         let env = Env::load().unwrap();
         let team = scene::team(&env, 8, 3);
         let (mut gp, _) = scene::filled_gp(&env, &team, 120, 4).unwrap();
-        let packed = Packed::of(&mut gp);
+        let packed = packed_of(&mut gp);
         let r = quality(&env, &team, &packed, 3, 2);
         assert_eq!(r.ticks, 3);
         assert!((0.0..=1.0).contains(&r.edge_overlap));

@@ -15,7 +15,7 @@ use dcm_core::step::{StepPlanner, StepReport, goal_seeking};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::ctrl::{self, Packed};
+use crate::ctrl::{self, packed_of};
 use crate::scene::{self, Env};
 use crate::stats::Summary;
 
@@ -58,13 +58,13 @@ pub fn run(
     for &n in sizes {
         let team = scene::team(env, n, 1000 * n as u64 + 7);
         let (mut gp, _) = scene::filled_gp(env, &team, q, 17 + q as u64)?;
-        let packed = Packed::of(&mut gp);
+        let packed = packed_of(&mut gp);
         drop(gp);
         let setup = ctrl::setup(env, &team, packed.x.len().max(1));
         let mut model = ctrl::link_model(&setup, &packed);
         let mut planner = StepPlanner::new(n);
         let mut report = StepReport::default();
-        let control = setup.control;
+        let control = setup.spec.control;
         let s = &env.scenario;
         let mut rng = ChaCha8Rng::seed_from_u64(n as u64);
         let mut x = team.x.clone();

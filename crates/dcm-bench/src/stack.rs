@@ -1,37 +1,26 @@
 //! Running the daemons for the end-to-end and soak benchmarks: a private site (own service
 //! prefix, own UDP ports, own state folder) so that the run cannot collide with another stack
-//! on the machine, the processes, their memory.
+//! on the machine, the processes (started and stopped with [`dcm_daemon::process`]), their
+//! memory.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use dcm_core::link::BarrierForm;
 use dcm_core::prior::PriorMean;
+use dcm_daemon::process::{self, ProcessError, STOP_ORDER};
 use dcm_msgs::services;
 use dcm_world::scenario::{RobotSpec, Scenario};
 use rand::Rng;
 
+pub use dcm_daemon::process::Proc;
+
 /// Where the daemons' binaries are: next to this executable (`target/release`), or one level
 /// up when this is a `cargo bench` harness in `target/release/deps`.
 pub fn bin_dir() -> Result<PathBuf> {
-    let exe = std::env::current_exe().context("locating the running executable")?;
-    let dir = exe.parent().map(Path::to_path_buf).unwrap_or_default();
-    for d in [
-        dir.clone(),
-        dir.parent().map(Path::to_path_buf).unwrap_or_default(),
-    ] {
-        if d.join("dcm-controller").exists() {
-            return Ok(d);
-        }
-    }
-    bail!(
-        "dcm-controller not found next to {} (build the daemons first: \
-         `cargo build --release -p dcm-ingest -p dcm-controller -p dcm-bridge -p dcm-fleet`)",
-        exe.display()
-    )
+    Ok(process::bin_dir("dcm-controller")?)
 }
 
 /// The scenario file text of `s` with the robots `robots` (every key written explicitly).
@@ -194,32 +183,9 @@ impl PrivateSite {
     }
 }
 
-/// A started daemon.
-pub struct Proc {
-    /// Binary name.
-    pub name: &'static str,
-    /// The child.
-    pub child: Child,
-}
-
-impl Proc {
-    /// Its pid.
-    pub fn pid(&self) -> u32 {
-        self.child.id()
-    }
-}
-
 /// Starts `name` from [`bin_dir`] with `args`; stdout and stderr go to `logs/<name>.log`.
 pub fn spawn(name: &'static str, args: &[String], logs: &Path) -> Result<Proc> {
-    let path = bin_dir()?.join(name);
-    let log = std::fs::File::create(logs.join(format!("{name}.log")))?;
-    let child = Command::new(&path)
-        .args(args)
-        .stdout(Stdio::from(log.try_clone()?))
-        .stderr(Stdio::from(log))
-        .spawn()
-        .with_context(|| format!("starting {}", path.display()))?;
-    Ok(Proc { name, child })
+    Ok(process::spawn(&bin_dir()?, name, args, logs)?)
 }
 
 /// The three base-station daemons of `site` (ingest, controller, bridge).
@@ -254,34 +220,21 @@ pub fn spawn_fleet(site: &PrivateSite) -> Result<Proc> {
     spawn("dcm-fleet", &args, &site.dir.join("logs"))
 }
 
-/// Sends SIGTERM and waits up to `timeout`; kills after that. Returns the exit code.
+/// Sends SIGTERM and waits up to `timeout`; kills after that ([`Proc::terminate`]). Returns
+/// the exit code, -9 when it had to be killed, -1 when waiting failed.
 pub fn terminate(p: &mut Proc, timeout: Duration) -> i32 {
-    if let Ok(Some(st)) = p.child.try_wait() {
-        return st.code().unwrap_or(-1);
-    }
-    let pid = p.child.id() as libc::pid_t;
-    // SAFETY: kill(2) on our own child.
-    unsafe {
-        libc::kill(pid, libc::SIGTERM);
-    }
-    let t0 = Instant::now();
-    loop {
-        if let Ok(Some(st)) = p.child.try_wait() {
-            return st.code().unwrap_or(-1);
-        }
-        if t0.elapsed() > timeout {
-            let _ = p.child.kill();
-            let _ = p.child.wait();
-            return -9;
-        }
-        std::thread::sleep(Duration::from_millis(20));
+    match p.terminate(timeout) {
+        Ok(code) => code,
+        Err(ProcessError::Killed { .. }) => -9,
+        Err(_) => -1,
     }
 }
 
-/// Stops the processes in the stack's safe order (controller, bridge, ingest, fleet).
+/// Stops the processes in the stack's safe order ([`STOP_ORDER`]: controller, bridge, ingest,
+/// fleet).
 pub fn stop_all(procs: &mut [Proc]) -> Vec<(&'static str, i32)> {
     let mut codes = vec![];
-    for name in ["dcm-controller", "dcm-bridge", "dcm-ingest", "dcm-fleet"] {
+    for name in STOP_ORDER {
         if let Some(p) = procs.iter_mut().find(|p| p.name == name) {
             codes.push((name, terminate(p, Duration::from_secs(10))));
         }

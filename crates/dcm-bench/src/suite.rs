@@ -191,7 +191,7 @@ pub fn step(
         let team = scene::team(env, n, 1000 * n as u64 + 7);
         for &q in gp_sizes {
             let (mut gp, _) = scene::filled_gp(env, &team, q, 17 + q as u64)?;
-            let packed = ctrl::Packed::of(&mut gp);
+            let packed = ctrl::packed_of(&mut gp);
             drop(gp);
             let quiet = if opts.quick {
                 std::time::Duration::ZERO
@@ -247,7 +247,7 @@ pub fn quality(env: &Env, opts: &Opts) -> Result<Table> {
     for &(n, q, ticks) in cells {
         let team = scene::team(env, n, 1000 * n as u64 + 7);
         let (mut gp, _) = scene::filled_gp(env, &team, q, 17 + q as u64)?;
-        let packed = ctrl::Packed::of(&mut gp);
+        let packed = ctrl::packed_of(&mut gp);
         drop(gp);
         let r = ctrl::quality(env, &team, &packed, ticks, 5 + n as u64);
         println!(

@@ -28,12 +28,12 @@ use crate::counters::{BridgeCounters, summary_line};
 use crate::error::BridgeError;
 use crate::gate::{CommandGate, GateDecision, RobotAction, StopCause};
 use crate::ipc::IpcPorts;
-use crate::lifecycle::Lifecycle;
 use crate::net::{Recv, UdpLink};
 use crate::outbound::Outbound;
 use crate::pose::{PoseSource, TelemetryPose};
 use crate::robots::{DropReason, Ingress, RobotTable};
 use crate::settings::BridgeSettings;
+use dcm_daemon::Lifecycle;
 
 /// Heartbeats to each robot every this many ns (5 Hz).
 pub const HEARTBEAT_PERIOD_NS: u64 = 200_000_000;

@@ -2,23 +2,19 @@
 //! samples (who heard whom, when). Pure.
 
 use dcm_msgs::{MsgError, RobotState, RobotStates, RssiSample, robot_flags};
-use dcm_wire::{SPEED_UNIT_MM_S, Telemetry};
+use dcm_robot_model::{KheperaIv, RobotModel};
+use dcm_wire::Telemetry;
 
 use crate::pose::PoseSource;
 use crate::robots::RobotTable;
 
-/// Distance between the Khepera IV's wheels (m), libkhepera `KH4_WHEELS_DISTANCE`.
-pub const AXLE_M: f64 = 0.1054;
-
-/// Wheel speed in m/s of one Khepera unit (0.6781 mm/s).
-pub const UNIT_M_S: f64 = SPEED_UNIT_MM_S / 1000.0;
-
-/// Forward speed (m/s) and turn rate (rad/s, counter-clockwise positive) of a differential
-/// drive from its wheel speeds in Khepera units: `v = (vl + vr) / 2`, `w = (vr - vl) / L`.
+/// Forward speed (m/s) and turn rate (rad/s, counter-clockwise positive) of a Khepera IV from
+/// its wheel speeds in Khepera units ([`KheperaIv`]): `v = (vl + vr) / 2`, `w = (vr - vl) / L`.
 pub fn wheel_velocity(left: i16, right: i16) -> (f64, f64) {
-    let vl = f64::from(left) * UNIT_M_S;
-    let vr = f64::from(right) * UNIT_M_S;
-    ((vl + vr) / 2.0, (vr - vl) / AXLE_M)
+    let k = KheperaIv;
+    let vl = f64::from(left) * k.wheel_unit_m_s();
+    let vr = f64::from(right) * k.wheel_unit_m_s();
+    ((vl + vr) / 2.0, (vr - vl) / k.axle_m())
 }
 
 /// Writes one [`RobotState`] per site robot, in site order, into `out` (cleared first).
@@ -133,6 +129,26 @@ mod tests {
         let (v, w) = wheel_velocity(100, 200);
         assert!((v - 0.101715).abs() < 1e-12, "{v}");
         assert!((w - 0.067_81 / 0.1054).abs() < 1e-12, "{w}");
+    }
+
+    #[test]
+    fn wheel_velocity_agrees_with_the_model_and_the_messages() {
+        let k = KheperaIv;
+        for u in (-k.max_wheel_units()..=k.max_wheel_units()).step_by(7) {
+            let (v, w) = wheel_velocity(u, u);
+            // The messages' conversion multiplies first: the two agree to rounding.
+            assert!(
+                (v - dcm_msgs::WheelCommand::m_s_from_units(u)).abs() < 1e-15,
+                "{u}"
+            );
+            assert_eq!(w, 0.0);
+            let (v, w) = wheel_velocity(-u, u);
+            assert_eq!(v, 0.0);
+            assert!(
+                (w - 2.0 * k.m_s_from_units(u) / k.axle_m()).abs() < 1e-12,
+                "{u}"
+            );
+        }
     }
 
     fn table(n: u16) -> RobotTable {

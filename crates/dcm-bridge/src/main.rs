@@ -6,7 +6,6 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::Parser;
 use dcm_bridge::{Bridge, BridgeSettings, DaemonLifecycle};
-use dcm_daemon::{SdNotify, Signals};
 
 /// The dcm bridge: talks UDP to the robots, shared memory to the controller and ingest.
 #[derive(Debug, Parser)]
@@ -28,8 +27,7 @@ fn run(args: &Args) -> Result<()> {
         return Ok(());
     }
     // Signals first: a SIGTERM during start-up still ends in Stops to every robot.
-    let signals = Signals::install().context("installing signal handlers")?;
-    let mut life = DaemonLifecycle::new(signals, SdNotify::from_env());
+    let mut life = DaemonLifecycle::install().context("installing signal handlers")?;
     let mut bridge = Bridge::start(settings).context("starting the bridge")?;
     bridge.run(&mut life).context("running the bridge")?;
     Ok(())
@@ -37,13 +35,5 @@ fn run(args: &Args) -> Result<()> {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    dcm_daemon::init_logging();
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("dcm-bridge: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    dcm_daemon::main("dcm-bridge", || run(&args))
 }

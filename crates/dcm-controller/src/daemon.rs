@@ -6,14 +6,16 @@
 //! 3. publish the commands (Normal or FallbackStop) and the status;
 //! 4. record the tick time; hand a debug line (and once per second a summary) to the logger.
 //!
-//! [`Controller::run`] repeats this on the [`Pacer`]'s absolute schedule until the shutdown
-//! flag is set; [`Controller::shutdown`] then publishes `ShutdownStop` a few times.
+//! [`Controller::run_lifecycle`] repeats this on the [`Pacer`]'s absolute schedule until the
+//! daemon's [`Lifecycle`] asks for shutdown; [`Controller::shutdown`] then publishes
+//! `ShutdownStop` a few times.
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 
-use dcm_daemon::{Every, SdNotify};
+use dcm_daemon::{Every, Lifecycle, SdNotify};
 use dcm_msgs::ports::IpcSample;
 use dcm_msgs::{CommandMode, Message, ModelSnapshot, MsgError, StepOutcome, monotonic_ns};
 
@@ -107,7 +109,7 @@ impl Controller {
             tick: Tick::new(setup),
             out: TickOutput::new(&setup.ids),
             readings: ReadingTable::new(&setup.ids),
-            models: ModelSlot::new(setup.eps, setup.max_gp_points),
+            models: ModelSlot::new(setup.spec.eps, setup.spec.max_gp_points),
             goals: Goals::new(&setup.goals),
             timing: setup.timing,
             ring: TickRing::for_rate(rate),
@@ -375,13 +377,25 @@ impl Controller {
         }
     }
 
-    /// Runs ticks on the fixed schedule until `shutdown` is set (a signal wakes the sleep).
-    /// Kicks the systemd watchdog after every tick (a datagram only when one is due).
+    /// Runs ticks on the fixed schedule until `life` asks for shutdown (a signal wakes the
+    /// sleep). Calls [`Lifecycle::watchdog`] after every tick (with systemd, a datagram only
+    /// when one is due).
+    pub fn run_lifecycle(&mut self, life: &mut dyn Lifecycle) {
+        let shutdown = Arc::clone(life.shutdown_flag());
+        self.run_until(&shutdown, &mut || life.watchdog());
+    }
+
+    /// [`Controller::run_lifecycle`] with a bare shutdown flag and notify socket (tests,
+    /// embedding).
     pub fn run(&mut self, shutdown: &AtomicBool, sd: &mut SdNotify) {
+        self.run_until(shutdown, &mut || sd.watchdog());
+    }
+
+    fn run_until(&mut self, shutdown: &AtomicBool, watchdog: &mut dyn FnMut()) {
         let mut pacer = Pacer::new(self.timing.period_ns, monotonic_ns());
         while !shutdown.load(Ordering::Relaxed) {
             self.tick_once();
-            sd.watchdog();
+            watchdog();
             let missed = pacer.advance(monotonic_ns());
             if missed > 0 {
                 self.overruns += missed;

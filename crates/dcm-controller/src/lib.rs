@@ -62,6 +62,7 @@ pub mod tasks;
 pub mod tick;
 
 pub use daemon::Controller;
+pub use dcm_core::policy::Method;
 pub use error::ControllerError;
-pub use setup::{ControllerSetup, Method, Timing};
+pub use setup::{ControllerSetup, Timing};
 pub use tick::{StopReason, Tick, TickCounters, TickInput, TickOutput};

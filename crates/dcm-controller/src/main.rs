@@ -20,7 +20,7 @@ use dcm_controller::daemon::SHUTDOWN_REPEATS;
 use dcm_controller::logger::spawn_logger;
 use dcm_controller::reload::spawn_reloader;
 use dcm_controller::{Controller, ControllerSetup};
-use dcm_daemon::{SdNotify, Signals};
+use dcm_daemon::{DaemonLifecycle, Lifecycle};
 use dcm_world::OccupancyMap;
 
 /// The dcm controller: fixed-rate DCM / MCCST control of a Khepera IV team over iceoryx2.
@@ -53,11 +53,10 @@ fn run(args: &Args) -> Result<()> {
         println!("{}: ok: {}", args.site.display(), setup.describe());
         return Ok(());
     }
-    let signals = Signals::install().context("installing signal handlers")?;
-    let mut sd = SdNotify::from_env();
+    let mut life = DaemonLifecycle::install().context("installing signal handlers")?;
     let (log, log_thread) = spawn_logger()?;
     let (reload_rx, reload_thread) =
-        spawn_reloader(args.site.clone(), site.clone(), signals.clone())?;
+        spawn_reloader(args.site.clone(), site.clone(), life.signals().clone())?;
     let prefix = &site.config.ipc_prefix;
     let mut controller = Controller::new(&setup, prefix, log, Some(reload_rx))
         .with_context(|| format!("opening the iceoryx2 ports of stack {prefix:?}"))?;
@@ -84,11 +83,10 @@ fn run(args: &Args) -> Result<()> {
         ),
         None => {}
     }
-    sd.ready();
-    sd.status("running");
-    let shutdown = signals.shutdown_flag();
-    controller.run(&shutdown, &mut sd);
-    sd.stopping();
+    life.ready();
+    life.status("running");
+    controller.run_lifecycle(&mut life);
+    life.stopping();
     controller.shutdown(SHUTDOWN_REPEATS);
     // Dropping the controller closes the log channel: the logging thread writes what is
     // queued and ends.
@@ -96,7 +94,7 @@ fn run(args: &Args) -> Result<()> {
     if log_thread.join().is_err() {
         tracing::error!("the logging thread panicked");
     }
-    signals.request_shutdown();
+    life.request_shutdown();
     if reload_thread.join().is_err() {
         tracing::error!("the reload thread panicked");
     }
@@ -106,12 +104,5 @@ fn run(args: &Args) -> Result<()> {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    dcm_daemon::init_logging();
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    dcm_daemon::main("dcm-controller", || run(&args))
 }

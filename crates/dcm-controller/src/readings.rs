@@ -103,25 +103,16 @@ impl ReadingTable {
         Some((self.rssi[k], self.stamp[k]))
     }
 
-    fn strong(&self, k: usize, now_ns: u64, max_age_ns: u64, eps: f64) -> bool {
-        self.stamp[k] != 0
-            && dcm_msgs::age_ns(self.stamp[k], now_ns) <= max_age_ns
-            && f64::from(self.rssi[k]) >= eps
-    }
-
-    /// Writes the measured graph: `out[i * n + j]` (symmetric, false on the diagonal) is true
-    /// when both readings of the pair are at most `max_age_ns` old and >= `eps`.
-    pub fn measured(&self, now_ns: u64, max_age_ns: u64, eps: f64, out: &mut [bool]) {
-        let n = self.n;
-        for i in 0..n {
-            for j in 0..n {
-                let k = i * n + j;
-                if let Some(o) = out.get_mut(k) {
-                    *o = i != j
-                        && self.strong(k, now_ns, max_age_ns, eps)
-                        && self.strong(j * n + i, now_ns, max_age_ns, eps);
-                }
-            }
+    /// Writes the current readings: `out[tx * n + rx]` is the stored reading (dB) when it is
+    /// at most `max_age_ns` old, NaN otherwise (none, or too old). The candidate rule on
+    /// them is the policy's ([`dcm_core::policy::measured_graph`]).
+    pub fn current(&self, now_ns: u64, max_age_ns: u64, out: &mut [f64]) {
+        for (k, o) in out.iter_mut().enumerate().take(self.n * self.n) {
+            *o = if self.stamp[k] != 0 && dcm_msgs::age_ns(self.stamp[k], now_ns) <= max_age_ns {
+                f64::from(self.rssi[k])
+            } else {
+                f64::NAN
+            };
         }
     }
 
@@ -170,7 +161,7 @@ mod tests {
             fut,
         );
         let mut m = [true; 9];
-        t.measured(now, age, -25.0, &mut m);
+        measured(&t, now, age, &mut m);
         // Oracle: the pairs written out by hand.
         let expect = [
             false, true, false, //
@@ -180,11 +171,18 @@ mod tests {
         assert_eq!(m, expect);
         // Exactly eps counts as strong.
         t.insert(&sample(2, 0, -25.0, now), now, fut);
-        t.measured(now, age, -25.0, &mut m);
+        measured(&t, now, age, &mut m);
         assert!(m[2] && m[6]);
         // Later, everything has aged out.
-        t.measured(now + 2 * age, age, -25.0, &mut m);
+        measured(&t, now + 2 * age, age, &mut m);
         assert_eq!(m, [false; 9]);
+    }
+
+    /// The candidate rule of the policy on the table's current readings.
+    fn measured(t: &ReadingTable, now: u64, age: u64, m: &mut [bool]) {
+        let mut cur = vec![0.0; t.len() * t.len()];
+        t.current(now, age, &mut cur);
+        dcm_core::policy::measured_graph(t.len(), &cur, -25.0, m);
     }
 
     #[test]

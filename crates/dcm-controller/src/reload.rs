@@ -9,7 +9,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use dcm_config::Site;
-use dcm_daemon::Signals;
+use dcm_daemon::Lifecycle;
 use dcm_msgs::MAX_ROBOTS;
 
 use crate::error::ControllerError;
@@ -104,20 +104,21 @@ pub fn plan_reload(running: &Site, new: &Site) -> Result<ReloadPlan, ControllerE
     })
 }
 
-/// Starts the helper thread: on each SIGHUP it loads `path`, plans the reload against
-/// `running` and sends it to the loop. It ends on shutdown.
-pub fn spawn_reloader(
+/// Starts the helper thread: on each reload request of `life` (SIGHUP with the daemon's
+/// [`dcm_daemon::Signals`]) it loads `path`, plans the reload against `running` and sends it
+/// to the loop. It ends once `life` asks for shutdown.
+pub fn spawn_reloader<L: Lifecycle + Send + 'static>(
     path: PathBuf,
     running: Site,
-    signals: Signals,
+    life: L,
 ) -> Result<(Receiver<Reload>, JoinHandle<()>), ControllerError> {
     let (tx, rx) = sync_channel::<Reload>(4);
     let handle = std::thread::Builder::new()
         .name("dcm-reload".into())
         .spawn(move || {
-            while !signals.shutdown_requested() {
+            while !life.shutdown_requested() {
                 std::thread::sleep(RELOAD_POLL);
-                if !signals.take_reload() {
+                if !life.take_reload() {
                     continue;
                 }
                 tracing::info!("SIGHUP: reloading {}", path.display());

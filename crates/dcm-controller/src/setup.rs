@@ -4,14 +4,11 @@
 
 use dcm_config::Site;
 use dcm_core::Vec2;
-use dcm_core::gp_dense::LocalParams;
 use dcm_core::link::BarrierForm;
-use dcm_core::prior::PriorMean;
-use dcm_core::step::ControlParams;
+use dcm_core::policy::{Method, MethodSpec, Planner};
 use dcm_core::unicycle::DriveParams;
 use dcm_msgs::MAX_GP_POINTS;
 use dcm_world::OccupancyMap;
-use dcm_world::scenario::MethodKind;
 
 use crate::error::ControllerError;
 
@@ -27,31 +24,6 @@ pub const READING_FUTURE_TOLERANCE_MS: u64 = 100;
 /// Largest number of link queries evaluated in one batch on the GP snapshot; the scratch is
 /// `MAX_GP_POINTS * chunk` values (1 MB at the cap).
 pub const MAX_LINK_CHUNK: usize = 64;
-
-/// The connectivity method, with what it needs at run time.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Method {
-    /// DCM: the learned GP barrier, read from the published snapshot.
-    Dcm,
-    /// MCCST (Luo, Yi, Sycara, ICRA 2020): the disc model h = R_c^2 - ||x_i - x_j||^2; the
-    /// candidate graph is "distance <= range + tolerance".
-    Mccst {
-        /// R_c (m).
-        range: f64,
-        /// Tolerance of the candidate test (m).
-        tolerance: f64,
-    },
-}
-
-impl Method {
-    /// A short name for logs.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Method::Dcm => "dcm",
-            Method::Mccst { .. } => "mccst",
-        }
-    }
-}
 
 /// The loop's clocks, all in nanoseconds of `CLOCK_MONOTONIC` unless named otherwise.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -77,56 +49,24 @@ impl Timing {
     }
 }
 
-/// The GP's fixed parts that the snapshot does not carry, and what the controller uses
-/// before the first snapshot arrives.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct GpPrior {
-    /// sigma_f of the empty model (h is then the prior: -sigma_f^2 for the paper's form).
-    pub sigma_f: f64,
-    /// Length scale of the empty model.
-    pub length: f64,
-    /// Barrier form of the empty model (a snapshot brings its own).
-    pub form: BarrierForm,
-    /// The prior mean the GP learns the residual of; ingest subtracts the same one.
-    pub mean: PriorMean,
-}
-
 /// Everything the hard loop needs, built once.
 #[derive(Debug, Clone)]
 pub struct ControllerSetup {
     /// Robot ids in team order (index i of every per-robot array).
     pub ids: Vec<u16>,
-    /// DCM or MCCST.
-    pub method: Method,
-    /// CBF gain, speed bound, safety distances, QP settings; `r_obs` is already
-    /// `scenario.obstacle_radius()` (R_obs + sphere spacing).
-    pub control: ControlParams,
-    /// Gain k of the task controller u_ref = k (goal - x) (changeable by SIGHUP).
-    pub gain: f64,
-    /// The team holds still (u_ref = 0) for this long after the first tick with usable
-    /// states, so the model can certify the starting links first (ns).
-    pub warmup_ns: u64,
-    /// During the warm-up the commands are zero (no restoration either; scenario
-    /// `task.warmup_still`).
-    pub warmup_still: bool,
+    /// The method and every parameter of its step (`Scenario::method_spec` with the
+    /// deployed planner): what [`dcm_core::policy::Policy`] runs. `control.r_obs` is
+    /// already R_obs + the obstacle spheres' spacing; `max_gp_points` is the scenario's GP
+    /// budget (at most the snapshot's capacity; larger snapshots are rejected).
+    pub spec: MethodSpec,
     /// Task places at start.
     pub goals: Vec<Vec2>,
     /// Obstacle sphere centres (from the map, computed once).
     pub obstacles: Vec<Vec2>,
-    /// Strong-link threshold eps (dB); snapshots must carry the same.
-    pub eps: f64,
-    /// GP settings the snapshot does not carry.
-    pub prior: GpPrior,
-    /// How the snapshot is evaluated: ranking local GPs and the rows' bound (scenario
-    /// `[evaluation]`).
-    pub evaluation: LocalParams,
     /// Khepera IV drive constants (`DriveParams::default()`).
     pub drive: DriveParams,
     /// Clocks.
     pub timing: Timing,
-    /// Largest GP the evaluation layout is sized for: the scenario's GP budget (at most the
-    /// snapshot's capacity). Larger snapshots are rejected.
-    pub max_gp_points: usize,
 }
 
 fn positive(v: f64) -> bool {
@@ -147,7 +87,7 @@ impl ControllerSetup {
     pub fn from_site(site: &Site, map: &OccupancyMap) -> Result<Self, ControllerError> {
         let s = &site.scenario;
         let c = &site.config.controller;
-        let mut control = s.control;
+        let control = s.control;
         for (key, v) in [
             ("scenario control.gamma", control.gamma),
             ("scenario control.alpha", control.alpha),
@@ -194,9 +134,15 @@ impl ControllerSetup {
             .prior
             .validate()
             .map_err(|r| ControllerError::invalid("scenario data.prior", r))?;
-        let method = match s.method {
-            MethodKind::Dcm => Method::Dcm,
-            MethodKind::Mccst => {
+        match s.method {
+            Method::Dcm => {}
+            Method::Oracle => {
+                return Err(ControllerError::invalid(
+                    "scenario method",
+                    "`oracle` is the simulator's diagnostic (it needs the truth); use dcm or mccst",
+                ));
+            }
+            Method::Mccst => {
                 if !positive(s.mccst.range) {
                     return Err(ControllerError::invalid(
                         "scenario mccst.range",
@@ -209,13 +155,11 @@ impl ControllerSetup {
                         "must be finite and >= 0",
                     ));
                 }
-                Method::Mccst {
-                    range: s.mccst.range,
-                    tolerance: s.mccst.tolerance,
-                }
             }
-        };
-        control.r_obs = s.obstacle_radius();
+        }
+        let mut spec = s.method_spec(Planner::Deployed);
+        // The ingest process holds at most `budget` points (same scenario).
+        spec.max_gp_points = s.gp.budget.clamp(1, MAX_GP_POINTS);
 
         let period_ns = (1e9 / c.rate_hz).round() as u64;
         let deadline_ns = ms_to_ns(c.deadline_ms);
@@ -270,21 +214,9 @@ impl ControllerSetup {
         }
         Ok(ControllerSetup {
             ids,
-            method,
-            control,
-            gain: s.task.gain,
-            warmup_ns: (s.task.warmup_s * 1e9).round() as u64,
-            warmup_still: s.task.warmup_still,
+            spec,
             goals,
             obstacles: map.obstacle_spheres(s.obstacles.spacing),
-            eps: s.data.eps,
-            prior: GpPrior {
-                sigma_f: s.gp.sigma_f,
-                length: s.gp.length,
-                form: s.barrier,
-                mean: s.data.prior,
-            },
-            evaluation: s.evaluation,
             drive: DriveParams::default(),
             timing: Timing {
                 period_ns,
@@ -294,8 +226,6 @@ impl ControllerSetup {
                 reading_max_age_ns: READING_MAX_AGE_MS * 1_000_000,
                 reading_future_ns: READING_FUTURE_TOLERANCE_MS * 1_000_000,
             },
-            // The ingest process holds at most `budget` points (same scenario).
-            max_gp_points: s.gp.budget.clamp(1, MAX_GP_POINTS),
         })
     }
 
@@ -312,17 +242,17 @@ impl ControllerSetup {
              gamma {}, alpha {} m/s, R_s {} m, gain {}, warm-up {:.1} s, eps {} dB, \
              max state age {} ms, command validity {} ms",
             self.n(),
-            self.method.name(),
+            self.spec.method.name(),
             1.0 / self.timing.period_s(),
             self.timing.deadline_ns as f64 * 1e-6,
             self.obstacles.len(),
-            self.control.r_obs,
-            self.control.gamma,
-            self.control.alpha,
-            self.control.r_s,
-            self.gain,
-            self.warmup_ns as f64 * 1e-9,
-            self.eps,
+            self.spec.control.r_obs,
+            self.spec.control.gamma,
+            self.spec.control.alpha,
+            self.spec.control.r_s,
+            self.spec.task.gain,
+            self.spec.task.warmup_s,
+            self.spec.eps,
             self.timing.max_state_age_ns / 1_000_000,
             self.timing.command_validity_ms,
         )
@@ -352,7 +282,7 @@ mod tests {
         assert_eq!(s.timing.period_ns, 50_000_000);
         assert_eq!(s.timing.deadline_ns, 40_000_000);
         // The obstacle rows use R_obs + spacing.
-        assert!((s.control.r_obs - site.scenario.obstacle_radius()).abs() < 1e-15);
+        assert!((s.spec.control.r_obs - site.scenario.obstacle_radius()).abs() < 1e-15);
         assert!(!s.obstacles.is_empty());
         assert_eq!(s.link_chunk(), 20);
         assert!(s.describe().contains("5 robots"));

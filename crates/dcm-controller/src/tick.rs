@@ -3,31 +3,30 @@
 //! no allocation (all buffers are sized for the team at construction) except inside the QP
 //! solver (see the crate docs).
 //!
-//! One tick is Algorithm 1 of the paper after its data update:
+//! One tick gathers the inputs of the method's step, runs it, and maps its result to the
+//! robots; the step itself is [`dcm_core::policy::Policy::step`], the same code the offline
+//! simulator runs:
 //! 1. every robot's state must be usable ([`crate::states`]), else **stop**;
-//! 2. x_i = control points; the candidate graph G: DCM — both directions measured >= eps now
-//!    ([`crate::readings`]); MCCST — ||x_i - x_j|| <= R_c + tolerance;
-//! 3. u_ref_i = goal_seeking(x_i, goal_i) (the biased-rendezvous task; zero during warm-up);
-//! 4. `StepPlanner::step`: links h_ij (DCM: the GP snapshot in place, eq. gaussian /
-//!    gp_derivate; MCCST: the disc), weights (eq. weight_gaussian), MST (eq. graph_optimal),
-//!    CBF rows and the QP (eq. obj_final) with its recovery mode;
-//! 5. a usable outcome within the deadline becomes Khepera wheel commands through the
+//! 2. x_i = control points; the current readings ([`crate::readings`], NaN when none is
+//!    recent enough);
+//! 3. the policy's step: warm-up, task, candidate graph, the snapshot's evaluation layout,
+//!    weights (eq. weight_gaussian), MST (eq. graph_optimal), CBF rows and the QP (eq.
+//!    obj_final) with its recovery mode and the hold;
+//! 4. a usable outcome within the deadline becomes Khepera wheel commands through the
 //!    single-integrator-to-unicycle map; anything else is a **stop**.
 
 use std::time::Instant;
 
 use dcm_core::Vec2;
-use dcm_core::gp_dense::DenseGpLinkModel;
-use dcm_core::gp_view::PackedGp;
-use dcm_core::link::DiscLinkModel;
+use dcm_core::policy::{Method, ModelInput, Policy, PolicyInput, Snapshot};
 use dcm_core::qp::QpOutcome;
-use dcm_core::step::{ControlParams, StageTimes, StepPlanner, StepReport, goal_seeking};
+use dcm_core::step::{StageTimes, StepReport};
 use dcm_core::unicycle::{DriveParams, Pose, si_to_unicycle, wheel_command};
 use dcm_msgs::{CommandMode, RobotState, StepOutcome, WheelCommand, command_flags};
 
 use crate::model::ModelRef;
 use crate::readings::ReadingTable;
-use crate::setup::{ControllerSetup, GpPrior, Method, Timing};
+use crate::setup::{ControllerSetup, Timing};
 use crate::states::{StateFault, count_alive, gather};
 
 /// What one tick reads.
@@ -244,62 +243,40 @@ pub fn saturates(u: Vec2, theta: f64, p: &DriveParams) -> bool {
 #[derive(Clone)]
 pub struct Tick {
     ids: Vec<u16>,
-    method: Method,
-    control: ControlParams,
-    gain: f64,
-    warmup_ns: u64,
-    warmup_still: bool,
-    warmup_start: Option<u64>,
-    eps: f64,
-    prior: GpPrior,
     drive: DriveParams,
     timing: Timing,
-    obstacles: Vec<Vec2>,
-    planner: StepPlanner,
-    gp: DenseGpLinkModel,
-    /// Identity (seq, stamp) of the snapshot in `gp`; `None`: the prior-only model.
-    loaded: Option<Option<(u64, u64)>>,
-    disc: DiscLinkModel,
+    policy: Policy,
     poses: Vec<Pose>,
-    measured: Vec<bool>,
-    report: StepReport,
+    /// The current readings, `[tx * n + rx]` (NaN: none recent enough).
+    current: Vec<f64>,
     counters: TickCounters,
+}
+
+/// The policy's view of a checked snapshot.
+fn snapshot_of(m: ModelRef<'_>) -> Snapshot<'_> {
+    Snapshot {
+        gp: m.gp,
+        form: m.form,
+        id: (m.seq, m.stamp_ns),
+    }
 }
 
 impl Tick {
     /// Allocates every buffer for the team of `setup`.
     pub fn new(setup: &ControllerSetup) -> Self {
         let n = setup.n();
-        let range = match setup.method {
-            Method::Mccst { range, .. } => range,
-            Method::Dcm => 0.0,
-        };
         Self {
             ids: setup.ids.clone(),
-            method: setup.method,
-            control: setup.control,
-            gain: setup.gain,
-            warmup_ns: setup.warmup_ns,
-            warmup_still: setup.warmup_still,
-            warmup_start: None,
-            eps: setup.eps,
-            prior: setup.prior,
             drive: setup.drive,
             timing: setup.timing,
-            obstacles: setup.obstacles.clone(),
-            planner: StepPlanner::new(n),
-            gp: DenseGpLinkModel::new(setup.prior.form, setup.max_gp_points, setup.link_chunk())
-                .with_prior(setup.prior.mean, setup.eps)
-                .with_evaluation(setup.evaluation),
-            loaded: None,
-            disc: DiscLinkModel { range },
+            policy: Policy::new(
+                setup.spec.clone(),
+                n,
+                setup.obstacles.clone(),
+                setup.link_chunk(),
+            ),
             poses: vec![Pose::default(); n],
-            measured: vec![false; n * n],
-            report: StepReport {
-                tree: Vec::with_capacity(n),
-                tree_h: Vec::with_capacity(n),
-                ..StepReport::default()
-            },
+            current: vec![f64::NAN; n * n],
             counters: TickCounters::default(),
         }
     }
@@ -314,14 +291,19 @@ impl Tick {
         &self.counters
     }
 
+    /// The method's step (tests, diagnostics).
+    pub fn policy(&self) -> &Policy {
+        &self.policy
+    }
+
     /// The CBF rows of the last step that ran (tests, diagnostics).
     pub fn planner_rows(&self) -> &[dcm_core::cbf::CbfRow] {
-        self.planner.rows()
+        self.policy.rows()
     }
 
     /// The planner's report of the last step that ran.
     pub fn report(&self) -> &StepReport {
-        &self.report
+        self.policy.report()
     }
 
     /// Brings the evaluation layout up to date with `model` (a new snapshot: an O(Q^2) copy,
@@ -331,67 +313,29 @@ impl Tick {
     /// copy done. No snapshot yet: the prior-only model (mu = 0, sigma^2 = sigma_f^2).
     /// Returns true when it copied.
     pub fn prepare(&mut self, model: Option<ModelRef<'_>>) -> bool {
-        if !matches!(self.method, Method::Dcm) {
-            return false;
+        let status = self.policy.prepare(model.map(snapshot_of));
+        if status.load_error {
+            // The slot checked the snapshot against the same capacity; the last layout
+            // stays.
+            self.counters.model_load_errors += 1;
         }
-        let id = model.map(|m| (m.seq, m.stamp_ns));
-        if self.loaded == Some(id) {
-            return false;
-        }
-        let (gp, form) = match model {
-            Some(m) => (m.gp, m.form),
-            None => (
-                PackedGp {
-                    x: &[],
-                    alpha: &[],
-                    chol: &[],
-                    sigma_f: self.prior.sigma_f,
-                    length: self.prior.length,
-                },
-                self.prior.form,
-            ),
-        };
-        match self.gp.gp.load(&gp) {
-            Ok(()) => {
-                // From no snapshot (the prior) to a learned one, or back: the carried
-                // rankings belong to another model; rank every candidate afresh once.
-                let had_model = matches!(self.loaded, Some(Some(_)));
-                if had_model != id.is_some() {
-                    self.planner.invalidate_ranking();
-                }
-                self.gp.form = form;
-                self.loaded = Some(id);
-                true
-            }
-            Err(_) => {
-                // The slot checked the snapshot against the same capacity; keep the last
-                // layout and count it.
-                self.counters.model_load_errors += 1;
-                self.loaded = Some(id);
-                false
-            }
-        }
+        status.loaded
     }
 
     /// The measured graph of the last tick that got past the state check.
     pub fn measured(&self) -> &[bool] {
-        &self.measured
+        self.policy.measured()
     }
 
     /// The task gain k.
     pub fn gain(&self) -> f64 {
-        self.gain
+        self.policy.gain()
     }
 
     /// Changes the task gain k (safe at run time: it only shapes u_ref). Refuses a value that
     /// is not finite and > 0.
     pub fn set_gain(&mut self, gain: f64) -> bool {
-        if gain.is_finite() && gain > 0.0 {
-            self.gain = gain;
-            true
-        } else {
-            false
-        }
+        self.policy.set_gain(gain)
     }
 
     /// Runs one tick (see the module docs) and writes `out`.
@@ -408,7 +352,8 @@ impl Tick {
         out.task_held = false;
         out.weakest_link = None;
         out.robots_alive = count_alive(&self.ids, input.states);
-        match (self.method, input.model) {
+        let method = self.policy.spec().method;
+        match (method, input.model) {
             (Method::Dcm, Some(m)) => {
                 out.model_seq = m.seq;
                 out.model_age_ms = u32::try_from(dcm_msgs::age_ns(m.stamp_ns, now) / 1_000_000)
@@ -439,81 +384,48 @@ impl Tick {
             return self.finish(input, out);
         }
 
-        // 2. Control points and the candidate graph.
+        // 2. Control points and the current readings.
         let d = self.drive.projection;
         for (x, p) in out.x.iter_mut().zip(&self.poses) {
             *x = p.control_point(d);
         }
-        match self.method {
-            Method::Dcm => input.readings.measured(
-                now,
-                self.timing.reading_max_age_ns,
-                self.eps,
-                &mut self.measured,
-            ),
-            Method::Mccst { range, tolerance } => {
-                for i in 0..n {
-                    for j in 0..n {
-                        self.measured[i * n + j] =
-                            i != j && (out.x[i] - out.x[j]).norm() <= range + tolerance;
-                    }
-                }
-            }
-        }
+        input
+            .readings
+            .current(now, self.timing.reading_max_age_ns, &mut self.current);
 
-        // 3. Nominal controls (zero during the warm-up).
-        let start = *self.warmup_start.get_or_insert(now);
-        out.warming_up = now.saturating_sub(start) < self.warmup_ns;
-        for i in 0..n {
-            out.u_ref[i] = if out.warming_up {
-                Vec2::zeros()
-            } else {
-                goal_seeking(out.x[i], input.goals[i], self.gain, self.control.alpha)
-            };
+        // 3. The method's step.
+        if method == Method::Dcm && input.model.is_none() {
+            self.counters.prior_only += 1;
         }
-
-        // 4. The step.
-        match self.method {
-            Method::Dcm => {
-                if input.model.is_none() {
-                    self.counters.prior_only += 1;
-                }
-                self.prepare(input.model);
-                self.planner.step(
-                    &mut self.gp,
-                    &out.x,
-                    &out.u_ref,
-                    &self.measured,
-                    &self.obstacles,
-                    &self.control,
-                    &mut out.u,
-                    &mut self.report,
-                );
-            }
-            Method::Mccst { .. } => self.planner.step(
-                &mut self.disc,
-                &out.x,
-                &out.u_ref,
-                &self.measured,
-                &self.obstacles,
-                &self.control,
-                &mut out.u,
-                &mut self.report,
-            ),
+        let model: ModelInput<'_> = match input.model {
+            Some(m) => ModelInput::Snapshot(snapshot_of(m)),
+            None => ModelInput::None,
+        };
+        let status = self.policy.step(
+            &PolicyInput {
+                now_ns: now,
+                x: &out.x,
+                readings: &self.current,
+                goals: input.goals,
+            },
+            model,
+            &mut out.u_ref,
+            &mut out.u,
+        );
+        if status.load_error {
+            self.counters.model_load_errors += 1;
         }
-        if out.warming_up && self.warmup_still {
-            // Measure before moving: the start is the configuration the operator knows.
-            out.u.fill(Vec2::zeros());
-        }
-        out.qp = self.report.outcome;
-        out.slack = self.report.slack;
-        out.rows = self.report.rows;
-        out.times = self.report.times;
-        out.task_held = self.report.task_held;
+        out.warming_up = status.warming_up;
+        let report = self.policy.report();
+        out.qp = report.outcome;
+        out.slack = report.slack;
+        out.rows = report.rows;
+        out.times = report.times;
+        out.task_held = report.task_held;
         if out.task_held && !out.warming_up {
             self.counters.task_held += 1;
         }
-        for (e, &(hab, hba)) in self.report.tree.iter().zip(&self.report.tree_h) {
+        for (e, &(hab, hba)) in report.tree.iter().zip(&report.tree_h) {
             if let (Some(&a), Some(&b)) = (self.ids.get(e.a), self.ids.get(e.b)) {
                 out.tree.push([a, b]);
                 let (link, h) = if hab <= hba {
@@ -527,9 +439,9 @@ impl Tick {
             }
         }
 
-        // 5. Commands or a stop.
+        // 4. Commands or a stop.
         let elapsed_ns = u64::try_from(input.started.elapsed().as_nanos()).unwrap_or(u64::MAX);
-        match self.report.outcome {
+        match out.qp {
             Some(o) if o.is_usable() => {
                 if elapsed_ns > self.timing.deadline_ns {
                     self.counters.deadline_misses += 1;

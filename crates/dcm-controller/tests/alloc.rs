@@ -126,14 +126,7 @@ fn steady_state_ticks_allocate_only_inside_the_qp() {
 
 fn core_tick() {
     let now0 = 80_000_000_000u64;
-    for method in [
-        Method::Dcm,
-        Method::Mccst {
-            range: 1.2,
-            tolerance: 1e-3,
-        },
-    ] {
-        let s = setup(method);
+    for s in [setup(Method::Dcm), setup_mccst(1.2, 1e-3)] {
         let mut gp = trained_gp();
         let mut slot = ModelSlot::<Box<ModelSnapshot>>::new(EPS, MAX_GP_POINTS);
         slot.offer(snapshot_of(&mut gp, 1, now0));
@@ -169,7 +162,7 @@ fn core_tick() {
         }
         println!(
             "core tick ({}): {:.1} allocations per tick inside the QP ({:.0} bytes), {} outside",
-            method.name(),
+            s.spec.method.name(),
             total.0 as f64 / ticks as f64,
             total.2 as f64 / ticks as f64,
             total.1

@@ -100,7 +100,7 @@ impl Oracle {
         let s = setup(method);
         let (x, th) = Self::points(states);
         let u_ref: Vec<Vec2> = (0..3)
-            .map(|i| goal_seeking(x[i], goals[i], s.gain, s.control.alpha))
+            .map(|i| goal_seeking(x[i], goals[i], s.spec.task.gain, s.spec.control.alpha))
             .collect();
         self.planner.step(
             model,
@@ -108,7 +108,7 @@ impl Oracle {
             &u_ref,
             measured,
             &s.obstacles,
-            &s.control,
+            &s.spec.control,
             &mut self.u,
             &mut self.report,
         );
@@ -154,7 +154,7 @@ fn dcm_commands_equal_the_planner_on_the_online_gp() {
     // Rows from the exact posterior (evaluation.row_points = 0), so the oracle's exact online
     // GP must give the same commands; the default bound is checked below.
     let mut s = setup(Method::Dcm);
-    s.evaluation.row_points = 0;
+    s.spec.evaluation.row_points = 0;
     let mut gp = trained_gp();
     let snap = snapshot_of(&mut gp, 1, NOW - 30_000_000);
     let mut slot = ModelSlot::<Box<ModelSnapshot>>::new(EPS, MAX_GP_POINTS);
@@ -255,7 +255,7 @@ fn dcm_commands_equal_the_planner_on_the_online_gp() {
 fn malformed_snapshots_are_rejected_and_the_last_good_one_is_used() {
     // Exact rows, so the commands can be compared with the exact oracle.
     let mut s = setup(Method::Dcm);
-    s.evaluation.row_points = 0;
+    s.spec.evaluation.row_points = 0;
     let mut gp = trained_gp();
     let mut slot = ModelSlot::<Box<ModelSnapshot>>::new(EPS, MAX_GP_POINTS);
     assert!(matches!(
@@ -436,21 +436,26 @@ fn task_places_with_a_wrong_count_are_rejected_and_the_old_goals_kept() {
     };
     run(&mut tick, &mut out, &goals);
     for i in 0..3 {
-        let want = goal_seeking(out.x[i], s.goals[i], s.gain, s.control.alpha);
+        let want = goal_seeking(out.x[i], s.goals[i], s.spec.task.gain, s.spec.control.alpha);
         assert!((out.u_ref[i] - want).norm() < 1e-15);
     }
     // A valid change is taken.
     msg.goals[2] = [0.0, 0.0];
     goals.apply_message(&msg).unwrap();
     run(&mut tick, &mut out, &goals);
-    let want = goal_seeking(out.x[2], Vec2::zeros(), s.gain, s.control.alpha);
+    let want = goal_seeking(
+        out.x[2],
+        Vec2::zeros(),
+        s.spec.task.gain,
+        s.spec.control.alpha,
+    );
     assert!((out.u_ref[2] - want).norm() < 1e-15);
 }
 
 #[test]
 fn mccst_uses_the_disc_model_and_distance_candidates() {
     let (range, tolerance) = (0.75, 1e-3);
-    let s = setup(Method::Mccst { range, tolerance });
+    let s = setup_mccst(range, tolerance);
     let mut gp = trained_gp();
     let mut slot = ModelSlot::<Box<ModelSnapshot>>::new(EPS, MAX_GP_POINTS);
     slot.offer(snapshot_of(&mut gp, 1, NOW));
@@ -487,7 +492,7 @@ fn mccst_uses_the_disc_model_and_distance_candidates() {
             &states,
             &s.goals,
             &cand,
-            s.method,
+            s.spec.method,
         );
         assert_commands_match(&out, &want);
         let tree: Vec<[u16; 2]> = oracle
@@ -510,7 +515,7 @@ fn mccst_uses_the_disc_model_and_distance_candidates() {
 /// Ticks at 0, 0.999 s and 1 s of a 1 s warm-up without a snapshot; `check(warming, out)`
 /// after each.
 fn warm_up_ticks(s: &mut ControllerSetup, mut check: impl FnMut(bool, &TickOutput)) {
-    s.warmup_ns = 1_000_000_000;
+    s.spec.task.warmup_s = 1.0;
     let readings = table();
     let mut tick = Tick::new(s);
     let mut out = TickOutput::new(&s.ids);
@@ -543,7 +548,7 @@ fn warm_up_still_zeroes_every_command_including_restoration() {
     // Without a snapshot every link is uncertified, so the recovery QP would move the team;
     // with `warmup_still` the controls are zero until the warm-up ends, then it moves.
     let mut s = setup(Method::Dcm);
-    s.warmup_still = true;
+    s.spec.task.warmup_still = true;
     warm_up_ticks(&mut s, |warming, out| {
         assert_eq!(out.qp, Some(QpOutcome::Recovered));
         let still = out.u.iter().all(|u| u.norm() == 0.0);
@@ -567,7 +572,7 @@ fn gain_changes_only_to_valid_values() {
 fn bound_rows_are_below_the_exact_barrier_and_the_commands_satisfy_them() {
     let s = setup(Method::Dcm);
     assert!(
-        s.evaluation.row_points > 0,
+        s.spec.evaluation.row_points > 0,
         "the default rows are the bound"
     );
     let mut gp = trained_gp();
@@ -640,11 +645,8 @@ fn the_tick_reports_the_hold_and_the_weakest_tree_link() {
     }
     let (x, _) = Oracle::points(&states);
     for (range, held) in [(0.75, false), (0.58, true)] {
-        let mut s = setup(Method::Mccst {
-            range,
-            tolerance: 0.15,
-        });
-        s.control.hold_task_while_uncertified = true;
+        let mut s = setup_mccst(range, 0.15);
+        s.spec.control.hold_task_while_uncertified = true;
         let readings = ReadingTable::new(&[0, 1, 2]);
         let mut tick = Tick::new(&s);
         let mut out = TickOutput::new(&s.ids);

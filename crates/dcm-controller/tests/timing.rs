@@ -93,7 +93,7 @@ fn pct(v: &mut [u32]) -> (u32, u32, u32) {
 #[ignore = "measurement; run in release with --ignored --nocapture"]
 fn tick_time_at_five_robots() {
     let (site, mut setup) = site();
-    setup.warmup_ns = 0;
+    setup.spec.task.warmup_s = 0.0;
     let starts = site.scenario.starts();
     println!(
         "n = {}, {} obstacle spheres, release = {}",
@@ -102,12 +102,12 @@ fn tick_time_at_five_robots() {
         !cfg!(debug_assertions)
     );
     for q in [0usize, 100, 500, 1000] {
-        let mut slot = ModelSlot::<Box<ModelSnapshot>>::new(setup.eps, MAX_GP_POINTS);
+        let mut slot = ModelSlot::<Box<ModelSnapshot>>::new(setup.spec.eps, MAX_GP_POINTS);
         if q > 0 {
             let mut gp = gp_of(&starts, q);
             let mut m = ModelSnapshot::boxed();
             fill_snapshot(&mut m, &mut gp);
-            m.eps = setup.eps;
+            m.eps = setup.spec.eps;
             m.header = dcm_msgs::Header::new(1, 1);
             let t = Instant::now();
             let _ = slot.offer(m);
@@ -162,7 +162,7 @@ fn tick_time_at_five_robots() {
     model_out
         .publish_in_place(|m| {
             fill_snapshot(m, &mut gp);
-            m.eps = setup.eps;
+            m.eps = setup.spec.eps;
             Ok(())
         })
         .unwrap();

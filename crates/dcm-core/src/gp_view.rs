@@ -7,7 +7,7 @@
 //! the packed rows (forward substitution row by row, backward substitution as row axpys), so
 //! every access is contiguous.
 
-use crate::gp::{GpInput, Posterior};
+use crate::gp::{GpInput, OnlineGp, Posterior};
 
 /// A borrowed GP: everything needed to evaluate the posterior.
 #[derive(Debug, Clone, Copy)]
@@ -166,6 +166,48 @@ impl<'a> PackedGp<'a> {
                 }
             }
             o.dvar = dvar;
+        }
+    }
+}
+
+/// An owned packed GP: the arrays of a published snapshot, filled from an [`OnlineGp`]
+/// (what the ingest process publishes; the simulator publishes its learner's GP through
+/// this at the ingest's rate, so the policy evaluates the same kind of snapshot as in the
+/// controller).
+#[derive(Debug, Clone, Default)]
+pub struct PackedGpBuf {
+    /// Active inputs.
+    pub x: Vec<GpInput>,
+    /// alpha = K^{-1} y.
+    pub alpha: Vec<f64>,
+    /// L packed row-major.
+    pub chol: Vec<f64>,
+    /// Kernel sigma_f (dB).
+    pub sigma_f: f64,
+    /// Kernel length scale (m).
+    pub length: f64,
+}
+
+impl PackedGpBuf {
+    /// Copies `gp` (refreshing its alpha if it changed).
+    pub fn fill(&mut self, gp: &mut OnlineGp) {
+        self.x.clear();
+        self.x.extend_from_slice(gp.inputs());
+        self.alpha.clear();
+        self.alpha.extend_from_slice(gp.alpha());
+        gp.export_packed(&mut self.chol);
+        self.sigma_f = gp.params().sigma_f;
+        self.length = gp.params().length;
+    }
+
+    /// Borrows it as a [`PackedGp`].
+    pub fn view(&self) -> PackedGp<'_> {
+        PackedGp {
+            x: &self.x,
+            alpha: &self.alpha,
+            chol: &self.chol,
+            sigma_f: self.sigma_f,
+            length: self.length,
         }
     }
 }

@@ -12,7 +12,9 @@
 //! - [`cbf`]: collision, obstacle and connectivity rows;
 //! - [`graph`]: minimum spanning tree and algebraic connectivity;
 //! - [`qp`]: the per-step QP with clarabel and its recovery mode;
-//! - [`step`]: one control step (weights, tree, rows, QP);
+//! - [`step`]: the planner of one control step (weights, tree, rows, QP);
+//! - [`policy`]: the method's whole step (warm-up, task, candidate rule, link model,
+//!   planner), shared by the controller and the simulator;
 //! - [`unicycle`]: single integrator -> Khepera IV wheel speeds.
 
 pub mod cbf;
@@ -23,6 +25,7 @@ pub mod gp_dense;
 pub mod gp_view;
 pub mod graph;
 pub mod link;
+pub mod policy;
 pub mod prior;
 pub mod qp;
 pub mod step;

@@ -279,9 +279,9 @@ impl StepPlanner {
     /// `obstacles` are sphere centres. Writes the controls to `u` (zero unless the outcome
     /// is usable).
     #[allow(clippy::too_many_arguments)]
-    pub fn step(
+    pub fn step<M: LinkModel + ?Sized>(
         &mut self,
-        model: &mut dyn LinkModel,
+        model: &mut M,
         x: &[Vec2],
         u_ref: &[Vec2],
         measured: &[bool],
@@ -467,7 +467,7 @@ impl StepPlanner {
     /// pairs without a ranking and, round-robin, up to `budget` directed links of the
     /// others; fills `ranked` for every candidate from the cache, carried to `x` to first
     /// order.
-    fn rank_amortized(&mut self, model: &mut dyn LinkModel, x: &[Vec2], budget: usize) {
+    fn rank_amortized<M: LinkModel + ?Sized>(&mut self, model: &mut M, x: &[Vec2], budget: usize) {
         let n = self.n;
         self.rank_keys.clear();
         for &(i, j) in &self.pairs {
@@ -530,7 +530,12 @@ impl StepPlanner {
 
     /// Evaluates exactly the tree links not yet evaluated (their pairs are left in
     /// `pending`); true when one's exact class differs from its ranked class.
-    fn verify_tree(&mut self, model: &mut dyn LinkModel, x: &[Vec2], tree: &[Edge]) -> bool {
+    fn verify_tree<M: LinkModel + ?Sized>(
+        &mut self,
+        model: &mut M,
+        x: &[Vec2],
+        tree: &[Edge],
+    ) -> bool {
         let n = self.n;
         self.pending.clear();
         self.pending_q.clear();

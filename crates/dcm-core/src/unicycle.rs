@@ -3,34 +3,44 @@
 //! The method controls the point p = (x + d cos th, y + d sin th) a projection distance d
 //! ahead of the axle as a single integrator (Robotarium's `create_si_to_uni_mapping`):
 //! v = cos th u_x + sin th u_y, w = (-sin th u_x + cos th u_y) / d. Wheel speeds are
-//! v_R = v + w L/2, v_L = v - w L/2 (L = 0.1054 m), in Khepera units of 0.6781 mm/s, and are
-//! saturated by scaling both wheels together so the direction of motion is kept.
+//! v_R = v + w L/2, v_L = v - w L/2, in the robot's wheel-speed units, and are saturated by
+//! scaling both wheels together so the direction of motion is kept. The robot's constants
+//! (L, the unit, d, the speed limit) come from its [`RobotModel`] ([`KheperaIv`] by default).
 
 use crate::Vec2;
+use dcm_robot_model::{KheperaIv, RobotModel};
 use serde::Deserialize;
 
-/// Khepera IV drive constants and the mapping's settings.
+/// The robot's drive constants and the mapping's settings.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DriveParams {
-    /// Projection distance d (m).
+    /// Projection distance d (m), [`RobotModel::projection_m`].
     pub projection: f64,
-    /// Wheel distance L (m), `KH4_WHEELS_DISTANCE`.
+    /// Wheel distance L (m), [`RobotModel::axle_m`].
     pub axle: f64,
-    /// Wheel speed of one Khepera unit (m/s), `KH4_SPEED_TO_MM_S` / 1000.
+    /// Wheel speed of one wheel-speed unit (m/s), [`RobotModel::wheel_unit_m_s`].
     pub unit_speed: f64,
-    /// Largest wheel speed (m/s).
+    /// Largest wheel speed commanded (m/s), [`RobotModel::command_wheel_speed_m_s`].
     pub max_wheel_speed: f64,
 }
 
-impl Default for DriveParams {
-    fn default() -> Self {
+impl DriveParams {
+    /// The constants of robot type `model`.
+    pub fn for_model(model: &dyn RobotModel) -> Self {
         Self {
-            projection: 0.05,
-            axle: 0.1054,
-            unit_speed: 0.6781e-3,
-            max_wheel_speed: 0.25,
+            projection: model.projection_m(),
+            axle: model.axle_m(),
+            unit_speed: model.wheel_unit_m_s(),
+            max_wheel_speed: model.command_wheel_speed_m_s(),
         }
+    }
+}
+
+impl Default for DriveParams {
+    /// The Khepera IV's ([`KheperaIv`]).
+    fn default() -> Self {
+        Self::for_model(&KheperaIv)
     }
 }
 
@@ -50,7 +60,7 @@ impl Pose {
     }
 }
 
-/// Wheel speeds in Khepera units (`kh4_set_speed(left, right)`).
+/// Wheel speeds in the robot's wheel-speed units (Khepera IV: `kh4_set_speed(left, right)`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct WheelCommand {
     /// Left wheel.
@@ -168,6 +178,25 @@ mod tests {
             let next = integrate(pose, l, r, p.axle, dt);
             let moved = (next.control_point(p.projection) - pose.control_point(p.projection)) / dt;
             prop_assert!((moved - u).norm() < 1e-3, "{moved:?} vs {u:?}");
+        }
+    }
+
+    #[test]
+    fn defaults_are_the_khepera_model() {
+        let (p, k) = (DriveParams::default(), KheperaIv);
+        assert_eq!(p.projection, 0.05);
+        assert_eq!(p.axle, 0.1054);
+        assert_eq!(p.max_wheel_speed, 0.25);
+        assert_eq!(p.unit_speed, k.wheel_unit_m_s());
+        // Straight ahead at the speed of u units: both wheels get exactly u units, the units
+        // the robot model (and so the messages and the wire) read back as that speed.
+        let p = DriveParams {
+            max_wheel_speed: k.max_wheel_speed_m_s(),
+            ..p
+        };
+        for u in -k.max_wheel_units()..=k.max_wheel_units() {
+            let c = wheel_command(Vec2::new(k.m_s_from_units(u), 0.0), 0.0, &p);
+            assert_eq!(c, WheelCommand { left: u, right: u }, "{u}");
         }
     }
 

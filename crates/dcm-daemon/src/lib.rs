@@ -1,11 +1,26 @@
 //! Shared plumbing of the dcm daemons (`dcm-controller`, `dcm-ingest`, `dcm-bridge`):
+//! - [`Lifecycle`]: the loops' one view of their supervisor — shutdown and reload requests in,
+//!   readiness, watchdog and status out; [`DaemonLifecycle`] (signals + systemd) for the
+//!   binaries, [`FlagLifecycle`] (flags) for running a loop as a library;
 //! - [`Signals`]: SIGTERM/SIGINT request a clean shutdown, SIGHUP a reload (signal-hook flags;
 //!   the loops poll them, nothing runs in signal context);
 //! - [`SdNotify`]: systemd's notify protocol (`READY=1`, `WATCHDOG=1`, `STOPPING=1`,
 //!   `STATUS=...`) over `$NOTIFY_SOCKET`, a no-op when not under systemd;
-//! - [`init_logging`]: tracing to stderr, filtered by `RUST_LOG` (default `info`).
+//! - [`init_logging`]: tracing to stderr, filtered by `RUST_LOG` (default `info`); [`main`]:
+//!   the daemons' `main` around it (logging, the error line, the exit code);
+//! - [`process`]: the other side of the same contract, for launchers (`dcm-stack`,
+//!   `dcm-bench`, the end-to-end tests): finding the binaries, starting them, stopping them
+//!   with SIGTERM and a timeout.
+
+#![warn(missing_docs)]
+
+mod lifecycle;
+pub mod process;
+
+pub use lifecycle::{DaemonLifecycle, FlagLifecycle, Lifecycle};
 
 use std::os::unix::net::UnixDatagram;
+use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -18,7 +33,8 @@ pub enum DaemonError {
     Signals(std::io::Error),
 }
 
-/// Shutdown and reload requests from signals.
+/// Shutdown and reload requests from signals. A [`Lifecycle`] without notifications (clones
+/// share the flags: a helper thread can watch them too).
 #[derive(Debug, Clone)]
 pub struct Signals {
     term: Arc<AtomicBool>,
@@ -37,25 +53,17 @@ impl Signals {
             .map_err(DaemonError::Signals)?;
         Ok(Signals { term, hup })
     }
+}
 
-    /// True once SIGTERM or SIGINT arrived.
-    pub fn shutdown_requested(&self) -> bool {
-        self.term.load(Ordering::Relaxed)
+impl Lifecycle for Signals {
+    /// Set by SIGTERM and SIGINT.
+    fn shutdown_flag(&self) -> &Arc<AtomicBool> {
+        &self.term
     }
 
-    /// Requests a shutdown from inside the process (e.g. a fatal error path).
-    pub fn request_shutdown(&self) {
-        self.term.store(true, Ordering::Relaxed);
-    }
-
-    /// True once per SIGHUP (the flag is cleared by reading it).
-    pub fn take_reload(&self) -> bool {
+    /// True once per SIGHUP.
+    fn take_reload(&self) -> bool {
         self.hup.swap(false, Ordering::Relaxed)
-    }
-
-    /// The shutdown flag, for code that takes an `&AtomicBool`.
-    pub fn shutdown_flag(&self) -> Arc<AtomicBool> {
-        Arc::clone(&self.term)
     }
 }
 
@@ -146,6 +154,21 @@ pub fn init_logging() {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .try_init();
+}
+
+/// The body of a daemon's `main` after its arguments are parsed: [`init_logging`], then `run`;
+/// an error is logged and printed to stderr prefixed with `name` (`{:#}`: with its causes)
+/// and makes the exit code a failure.
+pub fn main<E: std::fmt::Display>(name: &str, run: impl FnOnce() -> Result<(), E>) -> ExitCode {
+    init_logging();
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("{name}: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }
 
 /// A once-per-period trigger for summary lines.

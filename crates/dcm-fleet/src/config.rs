@@ -9,8 +9,9 @@ use dcm_world::scenario::{MAX_ROBOTS, Scenario};
 
 use crate::error::FleetError;
 
-/// The Robotarium / DCM projection distance d (m): the controlled point is d ahead of the axle.
-pub const DEFAULT_PROJECTION_M: f64 = 0.05;
+/// The Robotarium / DCM projection distance d (m): the controlled point is d ahead of the axle
+/// ([`dcm_robot::KheperaIv::PROJECTION_M`]).
+pub const DEFAULT_PROJECTION_M: f64 = dcm_robot::KheperaIv::PROJECTION_M;
 
 /// How each robot's start heading is chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -90,7 +91,7 @@ impl FleetConfig {
             telemetry_hz: 20.0,
             heartbeat_hz: 5.0,
             timeout: dcm_robot::CommandWatchdog::DEFAULT_TIMEOUT,
-            max_wheel: dcm_robot::DEFAULT_MAX_WHEEL,
+            max_wheel: dcm_robot::KheperaIv::MAX_WHEEL_UNITS,
             truth: TruthKind::Smooth,
             eps: None,
             heading: HeadingMode::Goal,

@@ -65,7 +65,7 @@ struct Args {
     #[arg(long, default_value_t = 250, value_parser = clap::value_parser!(u64).range(1..=60_000))]
     timeout_ms: u64,
     /// Wheel-speed limit, Khepera units (0.6781 mm/s; 1475 ~ 1 m/s).
-    #[arg(long, default_value_t = dcm_robot::DEFAULT_MAX_WHEEL, value_parser = clap::value_parser!(i16).range(0..))]
+    #[arg(long, default_value_t = dcm_robot::KheperaIv::MAX_WHEEL_UNITS, value_parser = clap::value_parser!(i16).range(0..))]
     max_wheel: i16,
     /// Where the robots' RSSI readings come from.
     #[arg(long, value_enum, default_value_t = Truth::Smooth)]

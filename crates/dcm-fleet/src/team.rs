@@ -47,7 +47,7 @@ impl Default for TeamParams {
         Self {
             period: Duration::from_millis(10),
             timeout: dcm_robot::CommandWatchdog::DEFAULT_TIMEOUT,
-            max_wheel: dcm_robot::DEFAULT_MAX_WHEEL,
+            max_wheel: dcm_robot::KheperaIv::MAX_WHEEL_UNITS,
             telemetry_period: Duration::from_millis(50),
             heartbeat_period: Duration::from_millis(200),
             projection_m: crate::config::DEFAULT_PROJECTION_M,

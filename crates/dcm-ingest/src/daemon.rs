@@ -12,13 +12,11 @@
 //!    history sample, `WATCHDOG=1`, a summary line every second;
 //! 5. wait on the RSSI event (or [`RunOptions::idle_wait`]) when there is nothing left to do.
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use dcm_config::Site;
 use dcm_core::unicycle::DriveParams;
-use dcm_daemon::{Every, SdNotify, Signals};
+use dcm_daemon::{Every, Lifecycle};
 use dcm_msgs::ports::{DcmNode, Inbox, Outbox};
 use dcm_msgs::{MAX_LINKS, ModelSnapshot, RobotStates, RssiBatch, monotonic_ns};
 use tracing::{debug, info, warn};
@@ -66,42 +64,6 @@ impl Default for RunOptions {
             pending_capacity: DEFAULT_PENDING_CAPACITY,
             summary_every: Duration::from_secs(1),
         }
-    }
-}
-
-/// Shutdown and reload requests.
-pub trait Control {
-    /// True once the process should stop.
-    fn shutdown_requested(&self) -> bool;
-    /// True once per reload request.
-    fn take_reload(&self) -> bool {
-        false
-    }
-}
-
-impl Control for Signals {
-    fn shutdown_requested(&self) -> bool {
-        Signals::shutdown_requested(self)
-    }
-    fn take_reload(&self) -> bool {
-        Signals::take_reload(self)
-    }
-}
-
-/// A shutdown flag for running the loop on a thread (tests, embedding).
-#[derive(Debug, Clone, Default)]
-pub struct StopFlag(pub Arc<AtomicBool>);
-
-impl StopFlag {
-    /// Requests the shutdown.
-    pub fn stop(&self) {
-        self.0.store(true, Ordering::Relaxed);
-    }
-}
-
-impl Control for StopFlag {
-    fn shutdown_requested(&self) -> bool {
-        self.0.load(Ordering::Relaxed)
     }
 }
 
@@ -501,19 +463,19 @@ fn report_load(load: &LoadReport, learner: &Learner, took: Duration) {
     );
 }
 
-/// Runs ingest until `control` asks to stop: start-up, `READY=1`, the loop, `STOPPING=1`,
-/// flush + fsync.
+/// Runs ingest until `life` asks to stop: start-up, `READY=1`, the loop, `STOPPING=1`,
+/// flush + fsync. A reload request (SIGHUP) logs the totals: nothing is reloadable at run
+/// time.
 pub fn run(
     site: &Site,
     opts: &RunOptions,
-    control: &dyn Control,
+    life: &mut dyn Lifecycle,
 ) -> Result<RunReport, IngestError> {
-    let mut sd = SdNotify::from_env();
-    sd.status("replaying the sample log");
+    life.status("replaying the sample log");
     let mut ingest = Ingest::start(site, opts)?;
     ingest.publish();
-    sd.ready();
-    sd.status("running");
+    life.ready();
+    life.status("running");
     info!(
         q = ingest.learner().gp().len(),
         "ready: model published, learning"
@@ -521,8 +483,8 @@ pub fn run(
     let mut next_publish = Instant::now() + ingest.publish_every;
     let mut summary = Every::new(opts.summary_every);
     let mut prev = ingest.stats();
-    while !control.shutdown_requested() {
-        if control.take_reload() {
+    while !life.shutdown_requested() {
+        if life.take_reload() {
             info!(
                 "SIGHUP: nothing is reloadable at run time (site, scenario and log level are read at start; restart to change them); totals since start: {}",
                 ingest.stats().summary_since(&IngestStats::default())
@@ -541,7 +503,7 @@ pub fn run(
                 next_publish = now + ingest.publish_every;
             }
         }
-        sd.watchdog();
+        life.watchdog();
         if summary.due() {
             let cur = ingest.stats();
             info!("{}", cur.summary_since(&prev));
@@ -552,7 +514,7 @@ pub fn run(
             ingest.wait(opts.idle_wait.min(until_publish));
         }
     }
-    sd.stopping();
+    life.stopping();
     info!("shutting down: flushing and syncing the sample log");
     let report = ingest.finish()?;
     info!(

@@ -88,5 +88,5 @@ pub mod samplelog;
 pub mod snapshot;
 pub mod stats;
 
-pub use daemon::{Control, Ingest, RunOptions, RunReport, StopFlag, run};
+pub use daemon::{Ingest, RunOptions, RunReport, run};
 pub use error::IngestError;

@@ -9,23 +9,14 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::Parser;
 use dcm_config::Site;
-use dcm_daemon::{Signals, init_logging};
+use dcm_daemon::DaemonLifecycle;
 use dcm_ingest::cli::Args;
 use dcm_ingest::learner::Learner;
 use dcm_ingest::{RunOptions, run};
-use tracing::error;
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    init_logging();
-    match real_main(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            error!("{e:#}");
-            eprintln!("dcm-ingest: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    dcm_daemon::main("dcm-ingest", || real_main(&args))
 }
 
 fn real_main(args: &Args) -> Result<()> {
@@ -49,11 +40,11 @@ fn real_main(args: &Args) -> Result<()> {
         );
         return Ok(());
     }
-    let signals = Signals::install().context("installing signal handlers")?;
+    let mut life = DaemonLifecycle::install().context("installing signal handlers")?;
     let opts = RunOptions {
         discard_state: args.discard_state,
         ..RunOptions::default()
     };
-    run(&site, &opts, &signals)?;
+    run(&site, &opts, &mut life)?;
     Ok(())
 }

@@ -8,16 +8,17 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use common::*;
+use dcm_daemon::{FlagLifecycle, Lifecycle};
 use dcm_ingest::pairing::DropReason;
-use dcm_ingest::{IngestError, RunOptions, RunReport, StopFlag, run};
+use dcm_ingest::{IngestError, RunOptions, RunReport, run};
 use dcm_msgs::ports::DcmNode;
 use dcm_msgs::{BarrierKind, ModelSnapshot, monotonic_ns};
 
-fn spawn(stack: &Stack) -> (StopFlag, JoinHandle<Result<RunReport, IngestError>>) {
+fn spawn(stack: &Stack) -> (FlagLifecycle, JoinHandle<Result<RunReport, IngestError>>) {
     let site = stack.site();
-    let stop = StopFlag::default();
-    let flag = stop.clone();
-    let h = std::thread::spawn(move || run(&site, &RunOptions::default(), &flag));
+    let stop = FlagLifecycle::new();
+    let mut life = stop.clone();
+    let h = std::thread::spawn(move || run(&site, &RunOptions::default(), &mut life));
     (stop, h)
 }
 
@@ -58,7 +59,7 @@ fn learns_from_published_readings_and_a_restart_publishes_the_same_model() {
     let qs = queries(&sent);
     assert_matches_oracle(&model, &mut gp, &qs);
 
-    stop.stop();
+    stop.request_shutdown();
     let report = h.join().unwrap().unwrap();
     let s = report.stats;
     assert_eq!(s.loop_.samples_received, sent.len() as u64 + 3);
@@ -98,7 +99,7 @@ fn learns_from_published_readings_and_a_restart_publishes_the_same_model() {
     })
     .expect("model after more readings");
     assert_matches_oracle(&model2, &mut oracle(&site, &all), &queries(&all));
-    stop.stop();
+    stop.request_shutdown();
     let report = h.join().unwrap().unwrap();
     assert_eq!(report.load.records(), n_acc);
     assert_eq!(report.stats.replayed, n_acc);
@@ -127,7 +128,7 @@ fn readings_ahead_of_the_poses_wait_for_them() {
     })
     .expect("model");
     assert_matches_oracle(&model, &mut oracle(&site, &sent), &queries(&sent));
-    stop.stop();
+    stop.request_shutdown();
     let s = h.join().unwrap().unwrap().stats;
     assert_eq!(s.pairing.held, sent.len() as u64);
     assert_eq!(s.pairing.paired_late, sent.len() as u64);

@@ -6,7 +6,8 @@ use std::time::Duration;
 
 use dcm_wire::PeerRssi;
 
-use crate::KH4_AXLE_M;
+use dcm_robot_model::{KheperaIv, RobotModel};
+
 use crate::backend::{BackendError, Odometry, RobotBackend};
 use crate::iw::{IwRssiReader, PeerMap};
 use crate::odometry::EncoderOdometry;
@@ -82,7 +83,7 @@ impl KheperaBackend {
         let mut backend = Self {
             dev,
             speed_mode: false,
-            odometry: EncoderOdometry::new(KH4_AXLE_M),
+            odometry: EncoderOdometry::new(KheperaIv.axle_m()),
             rssi,
         };
         backend.set_wheel_speeds(0, 0)?;

@@ -29,11 +29,6 @@ pub use saturate::saturate;
 pub use sim::{Pose, RssiSource, SimBackend, SimConfig};
 pub use watchdog::{CommandWatchdog, WatchdogAction};
 
-/// Khepera IV axle length (distance between the wheels), metres (`KH4_WHEELS_DISTANCE`).
-pub const KH4_AXLE_M: f64 = 0.1054;
-/// Khepera IV speed unit, mm/s per unit (`KH4_SPEED_TO_MM_S`).
-pub const KH4_SPEED_UNIT_MM_S: f64 = dcm_wire::SPEED_UNIT_MM_S;
-/// Khepera IV encoder resolution, mm per pulse (`KH4_PULSE_TO_MM`).
-pub const KH4_PULSE_TO_MM: f64 = 0.006781;
-/// Wheel-speed units for about 1 m/s, the default speed limit.
-pub const DEFAULT_MAX_WHEEL: i16 = 1475;
+/// The robot this client drives: its constants (axle, speed unit, encoder resolution, default
+/// wheel-speed limit) are [`KheperaIv`]'s.
+pub use dcm_robot_model::{KheperaIv, RobotModel};

@@ -48,7 +48,7 @@ struct Args {
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=1000))]
     loop_ms: u64,
     /// Wheel-speed limit in Khepera units (0.6781 mm/s; 1475 ~ 1 m/s).
-    #[arg(long, default_value_t = dcm_robot::DEFAULT_MAX_WHEEL, value_parser = clap::value_parser!(i16).range(0..))]
+    #[arg(long, default_value_t = dcm_robot::KheperaIv::MAX_WHEEL_UNITS, value_parser = clap::value_parser!(i16).range(0..))]
     max_wheel: i16,
     /// WiFi interface for RSSI (khepera backend).
     #[arg(long, default_value = "wlan0")]

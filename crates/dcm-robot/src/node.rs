@@ -8,7 +8,8 @@ use dcm_wire::{
     PeerRssi, RxCounters, SeqTracker, SeqVerdict, Telemetry, decode, encode,
 };
 
-use crate::DEFAULT_MAX_WHEEL;
+use dcm_robot_model::{KheperaIv, RobotModel};
+
 use crate::backend::{BackendError, RobotBackend};
 use crate::saturate::saturate;
 use crate::watchdog::{CommandWatchdog, WatchdogAction};
@@ -38,7 +39,7 @@ impl NodeConfig {
         Self {
             robot_id,
             timeout: CommandWatchdog::DEFAULT_TIMEOUT,
-            max_wheel: DEFAULT_MAX_WHEEL,
+            max_wheel: KheperaIv.max_wheel_units(),
             telemetry_period: Duration::from_millis(50),
             heartbeat_period: Duration::from_millis(200),
             resync_after: Duration::from_secs(1),

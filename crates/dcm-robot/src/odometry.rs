@@ -2,7 +2,7 @@
 
 use std::f64::consts::PI;
 
-use crate::KH4_PULSE_TO_MM;
+use dcm_robot_model::{KheperaIv, RobotModel};
 
 /// A planar pose: position in metres, heading in radians in (-pi, pi].
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -45,7 +45,7 @@ impl Pose {
 }
 
 /// Dead reckoning from absolute encoder counts (libkhepera `kh4_get_position`, pulses of
-/// [`KH4_PULSE_TO_MM`] mm). Counter wrap-around is handled with wrapping differences.
+/// [`KheperaIv::PULSE_MM`] mm). Counter wrap-around is handled with wrapping differences.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct EncoderOdometry {
     axle_m: f64,
@@ -66,7 +66,7 @@ impl EncoderOdometry {
     /// Feeds the current encoder counts and returns the updated pose.
     pub fn update(&mut self, left: i32, right: i32) -> Pose {
         if let Some((l0, r0)) = self.last {
-            let to_m = |d: i32| f64::from(d) * KH4_PULSE_TO_MM / 1000.0;
+            let to_m = |d: i32| f64::from(d) * KheperaIv.pulse_mm() / 1000.0;
             let dl = to_m(left.wrapping_sub(l0));
             let dr = to_m(right.wrapping_sub(r0));
             self.pose.integrate_wheels(dl, dr, self.axle_m);
@@ -84,7 +84,6 @@ impl EncoderOdometry {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::KH4_AXLE_M;
 
     #[test]
     fn wrap() {
@@ -96,7 +95,7 @@ mod tests {
 
     #[test]
     fn encoder_straight_and_wrapping_counts() {
-        let mut o = EncoderOdometry::new(KH4_AXLE_M);
+        let mut o = EncoderOdometry::new(KheperaIv::AXLE_M);
         o.update(i32::MAX - 10, i32::MAX - 10);
         // 1000 pulses on each wheel across the i32 wrap = 6.781 mm straight ahead.
         let p = o.update(
@@ -109,11 +108,11 @@ mod tests {
 
     #[test]
     fn encoder_spin_in_place() {
-        let mut o = EncoderOdometry::new(KH4_AXLE_M);
+        let mut o = EncoderOdometry::new(KheperaIv::AXLE_M);
         o.update(0, 0);
         // Quarter turn on the spot: each wheel travels an arc of (pi/2) * (axle / 2).
-        let arc_m = (PI / 2.0) * KH4_AXLE_M / 2.0;
-        let pulses = (arc_m * 1000.0 / KH4_PULSE_TO_MM).round() as i32;
+        let arc_m = (PI / 2.0) * KheperaIv::AXLE_M / 2.0;
+        let pulses = (arc_m * 1000.0 / KheperaIv::PULSE_MM).round() as i32;
         let p = o.update(-pulses, pulses);
         assert!((p.theta - PI / 2.0).abs() < 1e-3, "{p:?}");
         assert!(p.x.abs() < 1e-12 && p.y.abs() < 1e-12);

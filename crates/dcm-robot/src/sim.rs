@@ -7,7 +7,7 @@ use dcm_wire::PeerRssi;
 
 use crate::backend::{BackendError, Odometry, RobotBackend};
 use crate::saturate::saturate;
-use crate::{DEFAULT_MAX_WHEEL, KH4_AXLE_M, KH4_SPEED_UNIT_MM_S};
+use dcm_robot_model::{KheperaIv, RobotModel};
 
 pub use crate::odometry::Pose;
 
@@ -17,9 +17,9 @@ pub type RssiSource = Box<dyn FnMut(&Pose, &mut Vec<PeerRssi>) + Send>;
 /// Parameters of a [`SimBackend`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimConfig {
-    /// Distance between the wheels, metres (Khepera IV: 0.1054).
+    /// Distance between the wheels, metres ([`RobotModel::axle_m`]).
     pub axle_m: f64,
-    /// mm/s per wheel-speed unit (Khepera IV: 0.6781).
+    /// mm/s per wheel-speed unit ([`RobotModel::wheel_unit_mm_s`]).
     pub unit_mm_s: f64,
     /// Wheel-speed limit, units; faster commands are scaled down keeping their direction.
     pub max_wheel: i16,
@@ -27,14 +27,22 @@ pub struct SimConfig {
     pub initial: Pose,
 }
 
-impl Default for SimConfig {
-    fn default() -> Self {
+impl SimConfig {
+    /// A robot of type `model` (axle, speed unit and wheel-speed limit) starting at the origin.
+    pub fn for_model(model: &dyn RobotModel) -> Self {
         Self {
-            axle_m: KH4_AXLE_M,
-            unit_mm_s: KH4_SPEED_UNIT_MM_S,
-            max_wheel: DEFAULT_MAX_WHEEL,
+            axle_m: model.axle_m(),
+            unit_mm_s: model.wheel_unit_mm_s(),
+            max_wheel: model.max_wheel_units(),
             initial: Pose::default(),
         }
+    }
+}
+
+impl Default for SimConfig {
+    /// A Khepera IV ([`KheperaIv`]) at the origin.
+    fn default() -> Self {
+        Self::for_model(&KheperaIv)
     }
 }
 
@@ -210,6 +218,18 @@ mod tests {
         let p = s.pose();
         assert!((p.x - 1475.0 * UNIT).abs() < 1e-12, "{p:?}");
         assert!(p.y.abs() < 1e-12 && p.theta.abs() < 1e-12);
+    }
+
+    #[test]
+    fn defaults_are_the_khepera_model() {
+        let (c, k) = (SimConfig::default(), KheperaIv);
+        assert_eq!(c, SimConfig::for_model(&k));
+        assert_eq!((c.axle_m, c.unit_mm_s, c.max_wheel), (L, 0.6781, 1475));
+        let mut s = sim();
+        for u in [-1475i16, -300, -1, 0, 1, 147, 1475] {
+            s.set_wheel_speeds(u, u).ok();
+            assert_eq!(s.body_velocity(), (k.m_s_from_units(u), 0.0), "{u}");
+        }
     }
 
     #[test]

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use dcm_sim::run::{Method, build_env, run, truth_of};
+use dcm_sim::run::{RunMethod, build_env, run, truth_of};
 use dcm_sim::{csv, plot, sweep};
 use dcm_world::World;
 use dcm_world::scenario::Scenario;
@@ -28,7 +28,9 @@ enum Cmd {
         /// Scenario file.
         #[arg(long, default_value = "config/paper-5.toml")]
         scenario: PathBuf,
-        /// Methods: dcm, mccst-<R_c> (e.g. mccst-0.7), or `all` (dcm, mccst-0.7, mccst-1.2).
+        /// Methods: dcm (the controller's deployed planner), dcm-exact (the exact online GP
+        /// everywhere, for comparison), oracle (the truth as the barrier: a diagnostic),
+        /// mccst-<R_c> (e.g. mccst-0.7), or `all` (dcm, mccst-0.7, mccst-1.2).
         #[arg(long, default_value = "all", value_delimiter = ',')]
         methods: Vec<String>,
         /// Override the scenario's step count.
@@ -64,6 +66,10 @@ enum Cmd {
         /// Worker threads.
         #[arg(long, default_value_t = 2)]
         threads: usize,
+        /// World folders to sweep over, each with its own random teams (default: `--world`,
+        /// or the shipped dataset).
+        #[arg(long, value_delimiter = ',')]
+        worlds: Vec<PathBuf>,
         /// Output folder.
         #[arg(long, default_value = "results/sweep")]
         out: PathBuf,
@@ -83,22 +89,16 @@ enum Cmd {
     },
 }
 
-fn parse_methods(v: &[String]) -> Result<Vec<Method>> {
+fn parse_methods(v: &[String]) -> Result<Vec<RunMethod>> {
     let mut out = vec![];
     for m in v {
-        match m.as_str() {
-            "all" => out.extend([Method::Dcm, Method::Mccst(0.7), Method::Mccst(1.2)]),
-            "dcm" => out.push(Method::Dcm),
-            "oracle" => out.push(Method::Oracle),
-            s if s.starts_with("mccst-") => {
-                let r: f64 = s["mccst-".len()..]
-                    .parse()
-                    .with_context(|| format!("method `{s}`: R_c is not a number"))?;
-                anyhow::ensure!(r.is_finite() && r > 0.0, "method `{s}`: R_c must be > 0");
-                out.push(Method::Mccst(r));
-            }
-            s => anyhow::bail!("unknown method `{s}` (dcm, mccst-<R_c>, all)"),
+        if m == "all" {
+            out.extend([RunMethod::DCM, RunMethod::mccst(0.7), RunMethod::mccst(1.2)]);
+            continue;
         }
+        out.push(RunMethod::parse(m).with_context(|| {
+            format!("unknown method `{m}` (dcm, dcm-exact, oracle, mccst-<R_c> with R_c > 0, all)")
+        })?);
     }
     Ok(out)
 }
@@ -169,7 +169,7 @@ fn main() -> Result<()> {
                     &s.goals(),
                     &out.join(format!("trajectories-{}.png", m.label())),
                 )?;
-                if m == Method::Dcm {
+                if m.method == dcm_core::policy::Method::Dcm {
                     plot::prediction(
                         &env,
                         &r,
@@ -177,7 +177,7 @@ fn main() -> Result<()> {
                         s.data.prior,
                         s.data.eps,
                         0,
-                        &out.join("prediction-dcm.png"),
+                        &out.join(format!("prediction-{}.png", m.label())),
                     )?;
                 }
                 runs.push(r);
@@ -193,23 +193,47 @@ fn main() -> Result<()> {
             steps,
             truth,
             threads,
+            worlds,
             out,
         } => {
             let s = load_scenario(&scenario, steps, &truth)?;
             let methods = parse_methods(&methods)?;
             std::fs::create_dir_all(&out)?;
-            let t = sweep::sweep(&env, &s, &sizes, trials, &methods, threads)?;
+            let worlds = if worlds.is_empty() {
+                vec![dir.clone()]
+            } else {
+                worlds
+            };
+            let mut t = vec![];
+            for w in &worlds {
+                let name = w.file_name().map_or_else(
+                    || w.display().to_string(),
+                    |f| f.to_string_lossy().into_owned(),
+                );
+                let wenv = if *w == dir {
+                    None
+                } else {
+                    let wd =
+                        World::load(w).with_context(|| format!("loading world {}", w.display()))?;
+                    Some(build_env(&wd)?)
+                };
+                let e = wenv.as_ref().unwrap_or(&env);
+                t.extend(sweep::sweep(
+                    &name, e, &s, &sizes, trials, &methods, threads,
+                )?);
+            }
             let rows = sweep::aggregate(&t, s.control.r_s);
             let md = sweep::markdown(&rows);
             println!("{md}");
             std::fs::write(out.join("summary.md"), &md)?;
             let mut trials_csv = String::from(
-                "n,trial,method,d_min,min_lambda2_smooth,min_lambda2_nearest,disconnected_steps_smooth,disconnected_steps_nearest,first_loss_smooth,mean_perturbation,goal_dist_start,goal_dist_end,solved,recovered,stopped,gp_max\n",
+                "world,n,trial,method,d_min,min_lambda2_smooth,min_lambda2_nearest,disconnected_steps_smooth,disconnected_steps_nearest,first_loss_smooth,mean_perturbation,goal_dist_start,goal_dist_end,solved,recovered,stopped,gp_max\n",
             );
             for x in &t {
                 let m = &x.summary;
                 trials_csv.push_str(&format!(
-                    "{},{},{},{:.4},{:.4},{:.4},{},{},{},{:.5},{:.3},{:.3},{},{},{},{}\n",
+                    "{},{},{},{},{:.4},{:.4},{:.4},{},{},{},{:.5},{:.3},{:.3},{},{},{},{}\n",
+                    x.world,
                     x.n,
                     x.trial,
                     x.method,
@@ -229,7 +253,17 @@ fn main() -> Result<()> {
                 ));
             }
             std::fs::write(out.join("trials.csv"), trials_csv)?;
-            plot::sweep(&rows, &out.join("sweep.png"))?;
+            let mut names: Vec<&str> = rows.iter().map(|r| r.world.as_str()).collect();
+            names.dedup();
+            for name in &names {
+                let of: Vec<_> = rows.iter().filter(|r| r.world == *name).cloned().collect();
+                let file = if names.len() == 1 {
+                    "sweep.png".to_string()
+                } else {
+                    format!("sweep-{name}.png")
+                };
+                plot::sweep(&of, &out.join(file))?;
+            }
             println!("wrote {}", out.display());
         }
         Cmd::FitKernel {

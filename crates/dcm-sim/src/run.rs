@@ -6,46 +6,107 @@
 use dcm_core::Vec2;
 use dcm_core::data::IngestCounts;
 use dcm_core::gp::OnlineGp;
+use dcm_core::gp_view::PackedGpBuf;
 use dcm_core::graph::algebraic_connectivity;
-use dcm_core::link::{DiscLinkModel, GpLinkModel, LinkModel};
+use dcm_core::link::{GpLinkModel, LinkModel};
+use dcm_core::policy::{Method, MethodSpec, ModelInput, Planner, Policy, PolicyInput, Snapshot};
 use dcm_core::qp::QpOutcome;
-use dcm_core::step::{StepPlanner, StepReport, goal_seeking};
-use dcm_world::scenario::{MethodKind, Scenario, strong_adjacency};
+use dcm_core::step::StepReport;
+use dcm_world::scenario::{Scenario, strong_adjacency};
 use dcm_world::{NearestTruth, OccupancyMap, ReadingModel, RssiField, SmoothTruth};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
 
-/// The method of one run.
+/// The method of one run: the method, MCCST's range, and DCM's planner.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Method {
-    /// DCM with the scenario's GP and barrier settings.
-    Dcm,
-    /// MCCST with range R_c (m).
-    Mccst(f64),
-    /// Diagnostic upper bound, not a deployable method: the barrier is the smooth truth
-    /// itself, h = R(x_i -> x_j) - eps - 0.5 dB, with central-difference gradients.
-    Oracle,
+pub struct RunMethod {
+    /// DCM, MCCST or the oracle (the diagnostic upper bound, not a deployable method: the
+    /// barrier is the smooth truth itself, h = R(x_i -> x_j) - eps - 0.5 dB, with
+    /// central-difference gradients).
+    pub method: Method,
+    /// MCCST's R_c (m; ignored by the others).
+    pub range: f64,
+    /// DCM's planner: the deployed one (the controller's), or the exact online GP.
+    pub planner: Planner,
 }
 
-impl Method {
-    /// A label such as `dcm` or `mccst-0.7`.
+impl RunMethod {
+    /// DCM with the deployed planner.
+    pub const DCM: RunMethod = RunMethod {
+        method: Method::Dcm,
+        range: 0.0,
+        planner: Planner::Deployed,
+    };
+    /// DCM with the exact online GP everywhere (for comparison).
+    pub const DCM_EXACT: RunMethod = RunMethod {
+        method: Method::Dcm,
+        range: 0.0,
+        planner: Planner::Exact,
+    };
+    /// The truth oracle.
+    pub const ORACLE: RunMethod = RunMethod {
+        method: Method::Oracle,
+        range: 0.0,
+        planner: Planner::Deployed,
+    };
+
+    /// MCCST with range R_c.
+    pub fn mccst(range: f64) -> RunMethod {
+        RunMethod {
+            method: Method::Mccst,
+            range,
+            planner: Planner::Deployed,
+        }
+    }
+
+    /// A label such as `dcm`, `dcm-exact`, `oracle` or `mccst-0.7`.
     pub fn label(&self) -> String {
-        match self {
-            Method::Dcm => "dcm".into(),
-            Method::Mccst(r) => format!("mccst-{r}"),
-            Method::Oracle => "oracle".into(),
+        match (self.method, self.planner) {
+            (Method::Dcm, Planner::Deployed) => "dcm".into(),
+            (Method::Dcm, Planner::Exact) => "dcm-exact".into(),
+            (Method::Mccst, _) => format!("mccst-{}", self.range),
+            (Method::Oracle, _) => "oracle".into(),
         }
     }
 
-    /// The scenario's own method.
-    pub fn of(s: &Scenario) -> Method {
-        match s.method {
-            MethodKind::Dcm => Method::Dcm,
-            MethodKind::Mccst => Method::Mccst(s.mccst.range),
+    /// Parses a label of [`RunMethod::label`].
+    pub fn parse(label: &str) -> Option<RunMethod> {
+        match label {
+            "dcm" => Some(Self::DCM),
+            "dcm-exact" => Some(Self::DCM_EXACT),
+            "oracle" => Some(Self::ORACLE),
+            _ => {
+                let r: f64 = label.strip_prefix("mccst-")?.parse().ok()?;
+                (r.is_finite() && r > 0.0).then(|| Self::mccst(r))
+            }
         }
     }
+
+    /// The scenario's own method (DCM with the deployed planner, or MCCST with its range).
+    pub fn of(s: &Scenario) -> RunMethod {
+        match s.method {
+            Method::Dcm => Self::DCM,
+            Method::Mccst => Self::mccst(s.mccst.range),
+            Method::Oracle => Self::ORACLE,
+        }
+    }
+
+    /// The policy's specification for `scenario` with this method.
+    pub fn spec(&self, scenario: &Scenario) -> MethodSpec {
+        let mut spec = scenario.method_spec(self.planner);
+        spec.method = self.method;
+        if self.method == Method::Mccst {
+            spec.mccst.range = self.range;
+        }
+        spec
+    }
 }
+
+/// The ingest's default model publish rate (`ingest.publish_hz` of the site file): the
+/// simulator publishes its learner's GP to the deployed planner at this rate in simulated
+/// time.
+pub const DEFAULT_PUBLISH_HZ: f64 = 2.0;
 
 /// What the world provides to a run (built once, shared by every run).
 pub struct Env {
@@ -100,7 +161,7 @@ pub struct StepRecord {
 /// A finished run.
 pub struct RunResult {
     /// The method.
-    pub method: Method,
+    pub method: RunMethod,
     /// Every step.
     pub records: Vec<StepRecord>,
     /// The GP after the first step's data and at the end (DCM only), for the contour plot.
@@ -202,22 +263,48 @@ impl RunResult {
     }
 }
 
-/// Runs `scenario` with `method` for `scenario.steps` steps.
-pub fn run(env: &Env, scenario: &Scenario, method: Method) -> anyhow::Result<RunResult> {
+/// Largest number of link queries per blocked solve of the evaluation layout (the
+/// controller's `MAX_LINK_CHUNK`).
+pub const MAX_LINK_CHUNK: usize = 64;
+
+/// The policy the simulator runs for `scenario` with `method`: the controller's step with
+/// the scenario's parameters, and a QP time limit of at least 1 s (offline runs are
+/// lockstep: a wall-clock limit would make results depend on the machine's load; the
+/// iteration limit still applies, the daemon uses the configured limit).
+pub fn sim_policy(env: &Env, scenario: &Scenario, method: RunMethod) -> Policy {
+    let n = scenario.robots.len();
+    let mut spec = method.spec(scenario);
+    spec.control.qp.time_limit = spec.control.qp.time_limit.max(1.0);
+    let obstacles = env.map.obstacle_spheres(scenario.obstacles.spacing);
+    let batch = (n * n.saturating_sub(1)).clamp(1, MAX_LINK_CHUNK);
+    Policy::new(spec, n, obstacles, batch)
+}
+
+/// Runs `scenario` with `method` for `scenario.steps` steps; DCM's deployed planner gets
+/// its learner's GP as a snapshot [`DEFAULT_PUBLISH_HZ`] times per simulated second.
+pub fn run(env: &Env, scenario: &Scenario, method: RunMethod) -> anyhow::Result<RunResult> {
+    run_with(env, scenario, method, DEFAULT_PUBLISH_HZ)
+}
+
+/// [`run`] with the model publish rate `publish_hz` (snapshots per simulated second).
+pub fn run_with(
+    env: &Env,
+    scenario: &Scenario,
+    method: RunMethod,
+    publish_hz: f64,
+) -> anyhow::Result<RunResult> {
+    anyhow::ensure!(
+        publish_hz.is_finite() && publish_hz > 0.0,
+        "publish rate must be > 0"
+    );
     let n = scenario.robots.len();
     let mut x = scenario.starts();
     let goals = scenario.goals();
-    let c = scenario.control;
     let eps = scenario.data.eps;
-    let obstacles = env.map.obstacle_spheres(scenario.obstacles.spacing);
-    let mut ctrl = c;
-    ctrl.r_obs = scenario.obstacle_radius();
-    // Offline runs are lockstep: a wall-clock limit would make results depend on the
-    // machine's load. The iteration limit still applies; the daemon uses the configured
-    // time limit.
-    ctrl.qp.time_limit = ctrl.qp.time_limit.max(1.0);
     let max_q = n * (n - 1);
-    let mut gp_model = match method {
+    let mut policy = sim_policy(env, scenario, method);
+    // The learner (DCM): the same data rule and online GP as the ingest process.
+    let mut learner = match method.method {
         Method::Dcm => Some(
             GpLinkModel::new(
                 OnlineGp::new(scenario.gp, max_q.max(1))?,
@@ -226,22 +313,20 @@ pub fn run(env: &Env, scenario: &Scenario, method: Method) -> anyhow::Result<Run
             )
             .with_prior(scenario.data.prior, scenario.data.eps),
         ),
-        Method::Mccst(_) | Method::Oracle => None,
+        Method::Mccst | Method::Oracle => None,
     };
+    let mut snapshot = PackedGpBuf::default();
+    let mut snapshot_seq = 0u64;
+    let mut snapshot_stamp = 0u64;
+    let dt_ns = (scenario.dt * 1e9).round() as u64;
+    let publish_ns = (1e9 / publish_hz).round() as u64;
+    let mut next_publish = 0u64;
     let mut oracle = OracleLinkModel {
         truth: &env.smooth,
         eps,
     };
-    let mut disc = DiscLinkModel {
-        range: match method {
-            Method::Mccst(r) => r,
-            Method::Dcm | Method::Oracle => 0.0,
-        },
-    };
     let mut rng = ChaCha8Rng::seed_from_u64(scenario.seed);
-    let mut planner = StepPlanner::new(n);
-    let mut readings = vec![0.0; n * n];
-    let mut cand = vec![false; n * n];
+    let mut readings = vec![f64::NAN; n * n];
     let mut adj = vec![];
     let mut u_ref = vec![Vec2::zeros(); n];
     let mut u = vec![Vec2::zeros(); n];
@@ -249,6 +334,7 @@ pub fn run(env: &Env, scenario: &Scenario, method: Method) -> anyhow::Result<Run
     let mut records = Vec::with_capacity(scenario.steps);
     let mut gp_first = None;
     for step in 0..scenario.steps {
+        let now_ns = step as u64 * dt_ns;
         // 1. Every robot reads every peer.
         for i in 0..n {
             for j in 0..n {
@@ -262,9 +348,9 @@ pub fn run(env: &Env, scenario: &Scenario, method: Method) -> anyhow::Result<Run
                 }
             }
         }
-        // 2. Data (DCM) and the candidate graph G.
+        // 2. Data (DCM): the learner, and its publication to the deployed planner.
         let t_gp0 = Instant::now();
-        if let Some(m) = gp_model.as_mut() {
+        if let Some(m) = learner.as_mut() {
             for i in 0..n {
                 for j in 0..n {
                     if i != j {
@@ -282,47 +368,40 @@ pub fn run(env: &Env, scenario: &Scenario, method: Method) -> anyhow::Result<Run
             if step == 0 {
                 gp_first = Some(m.gp.clone());
             }
-        }
-        let t_gp = t_gp0.elapsed().as_secs_f64();
-        for i in 0..n {
-            for j in 0..n {
-                cand[i * n + j] = i != j
-                    && match method {
-                        Method::Dcm | Method::Oracle => {
-                            readings[i * n + j] >= eps && readings[j * n + i] >= eps
-                        }
-                        Method::Mccst(r) => (x[i] - x[j]).norm() <= r + scenario.mccst.tolerance,
-                    };
+            if method.planner == Planner::Deployed && now_ns >= next_publish {
+                snapshot.fill(&mut m.gp);
+                snapshot_seq += 1;
+                snapshot_stamp = now_ns;
+                next_publish = now_ns + publish_ns;
             }
         }
-        // 3. Task controls and the step.
-        let warming_up = (step as f64) * scenario.dt < scenario.task.warmup_s;
-        for i in 0..n {
-            u_ref[i] = if warming_up {
-                Vec2::zeros()
-            } else {
-                goal_seeking(x[i], goals[i], scenario.task.gain, c.alpha)
-            };
-        }
-        let model: &mut dyn LinkModel = match (gp_model.as_mut(), method) {
-            (Some(m), _) => m,
-            (None, Method::Oracle) => &mut oracle,
-            (None, _) => &mut disc,
+        let t_gp = t_gp0.elapsed().as_secs_f64();
+
+        // 3. The method's step (the controller's code).
+        let model = match (method.method, method.planner, learner.as_mut()) {
+            (Method::Oracle, _, _) => ModelInput::Truth(&mut oracle),
+            (Method::Dcm, Planner::Exact, Some(m)) => ModelInput::Online(m),
+            (Method::Dcm, Planner::Deployed, Some(_)) if snapshot_seq > 0 => {
+                ModelInput::Snapshot(Snapshot {
+                    gp: snapshot.view(),
+                    form: scenario.barrier,
+                    id: (snapshot_seq, snapshot_stamp),
+                })
+            }
+            _ => ModelInput::None,
         };
-        let mut report = StepReport::default();
-        planner.step(
+        policy.step(
+            &PolicyInput {
+                now_ns,
+                x: &x,
+                readings: &readings,
+                goals: &goals,
+            },
             model,
-            &x,
-            &u_ref,
-            &cand,
-            &obstacles,
-            &ctrl,
+            &mut u_ref,
             &mut u,
-            &mut report,
         );
-        if warming_up && scenario.task.warmup_still {
-            u.fill(Vec2::zeros());
-        }
+        let report = policy.report().clone();
 
         // 4. Metrics on the state this step acted on.
         let mut d_rr = f64::INFINITY;
@@ -371,7 +450,7 @@ pub fn run(env: &Env, scenario: &Scenario, method: Method) -> anyhow::Result<Run
             lambda2_smooth: l2s,
             lambda2_nearest: l2n,
             perturbation: pert,
-            gp_size: gp_model.as_ref().map_or(0, |m| m.gp.len()),
+            gp_size: learner.as_ref().map_or(0, |m| m.gp.len()),
             samples_total: counts.merged + counts.appended,
             report,
             t_gp,
@@ -388,7 +467,7 @@ pub fn run(env: &Env, scenario: &Scenario, method: Method) -> anyhow::Result<Run
         method,
         records,
         gp_first,
-        gp_last: gp_model.map(|m| m.gp),
+        gp_last: learner.map(|m| m.gp),
         final_x: x,
     })
 }
@@ -422,7 +501,7 @@ pub fn truth_of<'a>(env: &'a Env, s: &Scenario) -> &'a dyn RssiField {
 /// an exact h = 0 boundary by a few tenths of a dB.
 const ORACLE_MARGIN: f64 = 0.5;
 
-/// The diagnostic oracle of [`Method::Oracle`].
+/// The diagnostic oracle of [`Method::Oracle`] (`RunMethod::ORACLE`).
 struct OracleLinkModel<'a> {
     truth: &'a SmoothTruth,
     eps: f64,

@@ -1,7 +1,7 @@
 //! The team-size sweep (Sec. IV-B, Fig. qua): seeded random strongly connected teams with
 //! random task places, every method on the same teams, summarised per team size.
 
-use crate::run::{Env, Method, Summary, run};
+use crate::run::{Env, RunMethod, Summary, run};
 use anyhow::{Context, Result};
 use dcm_world::scenario::{Scenario, random_team};
 use rand::SeedableRng;
@@ -12,6 +12,8 @@ use std::time::Instant;
 /// One trial's result.
 #[derive(Debug, Clone)]
 pub struct Trial {
+    /// World (folder name).
+    pub world: String,
     /// Team size.
     pub n: usize,
     /// Trial index (the seed is derived from it).
@@ -22,9 +24,11 @@ pub struct Trial {
     pub summary: Summary,
 }
 
-/// Mean and standard deviation per (method, team size).
+/// Mean and standard deviation per (world, method, team size).
 #[derive(Debug, Clone)]
 pub struct SweepRow {
+    /// World (folder name).
+    pub world: String,
     /// Method label.
     pub method: String,
     /// Team size.
@@ -51,6 +55,8 @@ pub struct SweepRow {
     pub stopped_steps: usize,
     /// Trials whose tree was never certified ([`Summary::never_certified`]).
     pub never_certified: usize,
+    /// Steps per trial whose tree had an uncertified link (the hold's steps): mean.
+    pub uncertified_steps: f64,
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -60,20 +66,24 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
     (m, var.sqrt())
 }
 
-/// Aggregates trials into rows (sorted by method then size).
+/// Aggregates trials into rows (sorted by world, method, size).
 pub fn aggregate(trials: &[Trial], r_s: f64) -> Vec<SweepRow> {
-    let mut keys: Vec<(String, usize)> = trials.iter().map(|t| (t.method.clone(), t.n)).collect();
+    let mut keys: Vec<(String, String, usize)> = trials
+        .iter()
+        .map(|t| (t.world.clone(), t.method.clone(), t.n))
+        .collect();
     keys.sort();
     keys.dedup();
     keys.into_iter()
-        .map(|(method, n)| {
+        .map(|(world, method, n)| {
             let ts: Vec<&Trial> = trials
                 .iter()
-                .filter(|t| t.method == method && t.n == n)
+                .filter(|t| t.world == world && t.method == method && t.n == n)
                 .collect();
             let col =
                 |f: fn(&Summary) -> f64| -> Vec<f64> { ts.iter().map(|t| f(&t.summary)).collect() };
             SweepRow {
+                world,
                 method,
                 n,
                 trials: ts.len(),
@@ -100,18 +110,22 @@ pub fn aggregate(trials: &[Trial], r_s: f64) -> Vec<SweepRow> {
                 recovered_steps: ts.iter().map(|t| t.summary.outcomes[1]).sum(),
                 stopped_steps: ts.iter().map(|t| t.summary.outcomes[2]).sum(),
                 never_certified: ts.iter().filter(|t| t.summary.never_certified).count(),
+                uncertified_steps: mean_std(&col(|s| s.uncertified_steps as f64)).0,
             }
         })
         .collect()
 }
 
-/// Runs the sweep on `threads` worker threads, printing one progress line per finished run.
+/// Runs the sweep on `threads` worker threads, printing one progress line per finished run;
+/// `world` names the world in the trials.
+#[allow(clippy::too_many_arguments)]
 pub fn sweep(
+    world: &str,
     env: &Env,
     base: &Scenario,
     sizes: &[usize],
     trials: usize,
-    methods: &[Method],
+    methods: &[RunMethod],
     threads: usize,
 ) -> Result<Vec<Trial>> {
     // Teams are drawn up front, sequentially, so the result does not depend on threads.
@@ -160,6 +174,7 @@ pub fn sweep(
                             let summary = r.summary();
                             if let Ok(mut res) = results.lock() {
                                 res.push(Trial {
+                                    world: world.to_string(),
                                     n,
                                     trial: t,
                                     method: m.label(),
@@ -203,11 +218,12 @@ pub fn sweep(
 /// The sweep's Markdown table.
 pub fn markdown(rows: &[SweepRow]) -> String {
     let mut s = String::from(
-        "| method | N | trials | D_min (m) | min lambda_2 smooth | lost (smooth) | lost (nearest) | perturbation | progress | recovery steps | stop steps | never certified |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| world | method | N | trials | D_min (m) | min lambda_2 smooth | lost (smooth) | lost (nearest) | perturbation | progress | uncertified steps / trial | recovery steps | stop steps | never certified |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         s.push_str(&format!(
-            "| {} | {} | {} | {:.3} ± {:.3} | {:.3} ± {:.3} | {}/{} | {}/{} | {:.4} ± {:.4} | {:.0}% | {} | {} | {}/{} |\n",
+            "| {} | {} | {} | {} | {:.3} ± {:.3} | {:.3} ± {:.3} | {}/{} | {}/{} | {:.4} ± {:.4} | {:.0}% | {:.0} | {} | {} | {}/{} |\n",
+            r.world,
             r.method,
             r.n,
             r.trials,
@@ -222,6 +238,7 @@ pub fn markdown(rows: &[SweepRow]) -> String {
             r.perturbation.0,
             r.perturbation.1,
             100.0 * r.progress,
+            r.uncertified_steps,
             r.recovered_steps,
             r.stopped_steps,
             r.never_certified,
@@ -237,6 +254,7 @@ mod tests {
 
     fn trial(method: &str, n: usize, lost: usize, never: bool, start: f64, end: f64) -> Trial {
         Trial {
+            world: "w".into(),
             n,
             trial: 0,
             method: method.into(),

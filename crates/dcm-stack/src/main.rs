@@ -10,8 +10,9 @@ mod report;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use dcm_config::Site;
+use dcm_daemon::process::{self, Proc, STOP_ORDER};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -110,14 +111,9 @@ fn set_tasks(site: &Path, goals: &str) -> Result<()> {
     Ok(())
 }
 
-struct Proc {
-    name: &'static str,
-    child: Child,
-}
-
+/// The folder of this launcher, where the daemons' binaries are built too.
 fn bin_dir() -> Result<PathBuf> {
-    let exe = std::env::current_exe().context("locating dcm-stack")?;
-    Ok(exe.parent().map(Path::to_path_buf).unwrap_or_default())
+    process::exe_dir().context("locating dcm-stack")
 }
 
 /// The daemons this launcher starts.
@@ -147,45 +143,7 @@ fn build_siblings() -> Result<()> {
 }
 
 fn spawn(name: &'static str, args: &[String], logs: &Path) -> Result<Proc> {
-    let path = bin_dir()?.join(name);
-    if !path.exists() {
-        bail!(
-            "{} not found next to dcm-stack; build the workspace first (`cargo build --release --workspace`)",
-            path.display()
-        );
-    }
-    let log = std::fs::File::create(logs.join(format!("{name}.log")))?;
-    let child = Command::new(&path)
-        .args(args)
-        .stdout(Stdio::from(log.try_clone()?))
-        .stderr(Stdio::from(log))
-        .spawn()
-        .with_context(|| format!("starting {}", path.display()))?;
-    Ok(Proc { name, child })
-}
-
-fn terminate(p: &mut Proc, timeout: Duration) -> Result<i32> {
-    let pid = p.child.id() as libc::pid_t;
-    // SAFETY: kill(2) on a child we own; no memory is touched.
-    unsafe {
-        libc::kill(pid, libc::SIGTERM);
-    }
-    let t0 = Instant::now();
-    loop {
-        if let Some(st) = p.child.try_wait()? {
-            return Ok(st.code().unwrap_or(-1));
-        }
-        if t0.elapsed() > timeout {
-            let _ = p.child.kill();
-            let _ = p.child.wait();
-            bail!(
-                "{} did not exit within {:?} of SIGTERM; killed",
-                p.name,
-                timeout
-            );
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    Ok(process::spawn(&bin_dir()?, name, args, logs)?)
 }
 
 fn main() -> Result<()> {
@@ -284,12 +242,12 @@ fn main() -> Result<()> {
     // Safe order: the controller first (the bridge then stops every robot), then the bridge
     // (it sends Stop to every robot on SIGTERM), ingest, and the fleet last.
     let mut codes = vec![];
-    for name in ["dcm-controller", "dcm-bridge", "dcm-ingest", "dcm-fleet"] {
+    for name in STOP_ORDER {
         if let Some(p) = procs.iter_mut().find(|p| p.name == name) {
             if name == "dcm-bridge" {
                 std::thread::sleep(Duration::from_millis(400));
             }
-            match terminate(p, Duration::from_secs(10)) {
+            match p.terminate(Duration::from_secs(10)) {
                 Ok(c) => codes.push((name, c)),
                 Err(e) => {
                     codes.push((name, -1));

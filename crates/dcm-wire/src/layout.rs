@@ -30,8 +30,9 @@ pub const MAX_PEERS: usize = 64;
 /// Robot id meaning "every robot". Only Stop and Heartbeat packets may be addressed to it.
 pub const BROADCAST_ID: u16 = 0xFFFF;
 
-/// Speed unit of the Khepera IV motor controller, in mm/s per unit (one encoder pulse per 10 ms).
-pub const SPEED_UNIT_MM_S: f64 = 0.6781;
+/// Unit of the Command and Telemetry wheel speeds, in mm/s per unit: the Khepera IV motor
+/// controller's ([`dcm_robot_model::KheperaIv::WHEEL_UNIT_MM_S`], one encoder pulse per 10 ms).
+pub const SPEED_UNIT_MM_S: f64 = dcm_robot_model::KheperaIv::WHEEL_UNIT_MM_S;
 
 /// Byte offsets of the header fields from the start of the packet.
 pub mod offset {

@@ -58,9 +58,11 @@ pub struct Header {
 /// Base -> robot wheel command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Command {
-    /// Left wheel speed, Khepera units (1 unit = 0.6781 mm/s, positive = forward).
+    /// Left wheel speed, Khepera units (1 unit = [`crate::SPEED_UNIT_MM_S`] mm/s, positive =
+    /// forward).
     pub left: i16,
-    /// Right wheel speed, Khepera units (1 unit = 0.6781 mm/s, positive = forward).
+    /// Right wheel speed, Khepera units (1 unit = [`crate::SPEED_UNIT_MM_S`] mm/s, positive =
+    /// forward).
     pub right: i16,
     /// How long the robot may apply this command after receiving it, ms. 0 = only the robot's
     /// own watchdog timeout applies; otherwise the robot uses min(validity, its timeout).
@@ -113,9 +115,9 @@ pub struct Telemetry {
     pub y_m: f32,
     /// Odometry heading, radians, counter-clockwise from +x, in (-pi, pi].
     pub theta_rad: f32,
-    /// Measured left wheel speed, Khepera units (0.6781 mm/s).
+    /// Measured left wheel speed, Khepera units ([`crate::SPEED_UNIT_MM_S`] mm/s).
     pub left_speed: i16,
-    /// Measured right wheel speed, Khepera units (0.6781 mm/s).
+    /// Measured right wheel speed, Khepera units ([`crate::SPEED_UNIT_MM_S`] mm/s).
     pub right_speed: i16,
     /// Battery voltage in mV, `None` if not measured. `Some(65535)` cannot be encoded.
     pub battery_mv: Option<u16>,

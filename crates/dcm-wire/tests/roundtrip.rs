@@ -2,9 +2,10 @@
 
 mod common;
 
+use dcm_robot_model::{KheperaIv, RobotModel};
 use dcm_wire::{
-    Command, Header, Heartbeat, MAX_PACKET, MAX_PEERS, Message, NodeState, Packet, PeerRssi, Stop,
-    StopReason, Telemetry, decode, encode,
+    Command, Header, Heartbeat, MAX_PACKET, MAX_PEERS, Message, NodeState, Packet, PeerRssi,
+    SPEED_UNIT_MM_S, Stop, StopReason, Telemetry, decode, encode,
 };
 use proptest::prelude::*;
 
@@ -129,4 +130,37 @@ fn peer_rssi_dbm_conversion() {
     assert!((p.rssi_dbm() + 45.3).abs() < 1e-4);
     assert_eq!(PeerRssi::from_dbm(1, f32::NAN, 0).rssi_ddbm, i16::MIN);
     assert_eq!(PeerRssi::from_dbm(1, 1e9, 0).rssi_ddbm, i16::MAX);
+}
+
+/// A wheel speed in m/s -> the robot model's units -> a Command on the wire -> decoded -> m/s
+/// again: within half a unit, and the wire's unit is the model's.
+#[test]
+fn wheel_speeds_round_trip_through_the_model() {
+    let k = KheperaIv;
+    assert_eq!(SPEED_UNIT_MM_S, k.wheel_unit_mm_s());
+    let mut buf = [0u8; MAX_PACKET];
+    for i in -200..=200 {
+        let v = f64::from(i) * 0.005; // -1 .. 1 m/s
+        let units = k.units_from_m_s(v).round() as i16;
+        let cmd = Command {
+            left: units,
+            right: -units,
+            ..Command::default()
+        };
+        let n = encode(
+            &Packet::new(Header::default(), Message::Command(cmd)),
+            &mut buf,
+        )
+        .unwrap();
+        let Message::Command(got) = decode(&buf[..n]).unwrap().message else {
+            panic!("not a Command");
+        };
+        assert_eq!(got, cmd);
+        let back = k.m_s_from_units(got.left);
+        assert!(
+            (back - v).abs() <= 0.5 * k.wheel_unit_m_s() + 1e-15,
+            "{v} -> {back}"
+        );
+        assert_eq!(k.m_s_from_units(got.right), -back);
+    }
 }

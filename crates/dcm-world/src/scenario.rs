@@ -11,40 +11,12 @@ use dcm_core::gp::GpParams;
 use dcm_core::gp_dense::LocalParams;
 use dcm_core::graph::{UnionFind, is_connected};
 use dcm_core::link::BarrierForm;
+use dcm_core::policy::MethodSpec;
+pub use dcm_core::policy::{MccstParams, Method, Planner, TaskParams};
 use dcm_core::step::ControlParams;
 use rand::Rng;
 use serde::Deserialize;
 use std::path::Path;
-
-/// Which connectivity method runs.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum MethodKind {
-    /// DCM: the learned GP barrier (the paper's method).
-    Dcm,
-    /// MCCST: the disc model with range `mccst.range`.
-    Mccst,
-}
-
-/// MCCST's settings.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct MccstParams {
-    /// Communication range R_c (m).
-    pub range: f64,
-    /// An edge exists when the distance is at most `range + tolerance`: a literal
-    /// `d <= R_c` test drops every tree edge once integration overshoots R_c by 1e-6 m.
-    pub tolerance: f64,
-}
-
-impl Default for MccstParams {
-    fn default() -> Self {
-        Self {
-            range: 1.2,
-            tolerance: 1e-3,
-        }
-    }
-}
 
 /// One robot of a scenario.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
@@ -54,31 +26,6 @@ pub struct RobotSpec {
     pub start: [f64; 2],
     /// Task place (m).
     pub goal: [f64; 2],
-}
-
-/// The nominal task controller.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct TaskParams {
-    /// Gain k of u_ref = k (goal - x), saturated at alpha.
-    pub gain: f64,
-    /// The robots hold still (u_ref = 0) for this long at the start while they measure, so
-    /// the model can certify the starting links before anyone moves (s).
-    pub warmup_s: f64,
-    /// During the warm-up the robots stand still (u = 0): no task and no restoration either.
-    /// The operator's start is the one configuration known to be connected; moving to
-    /// restore links before the model has data moves on guesses.
-    pub warmup_still: bool,
-}
-
-impl Default for TaskParams {
-    fn default() -> Self {
-        Self {
-            gain: 1.0,
-            warmup_s: 0.0,
-            warmup_still: false,
-        }
-    }
 }
 
 /// Obstacle discretisation.
@@ -105,7 +52,7 @@ pub struct Scenario {
     pub name: String,
     /// The method.
     #[serde(default = "default_method")]
-    pub method: MethodKind,
+    pub method: Method,
     /// Number of control steps.
     #[serde(default = "default_steps")]
     pub steps: usize,
@@ -148,8 +95,8 @@ pub struct Scenario {
     pub obstacles: ObstacleParams,
 }
 
-fn default_method() -> MethodKind {
-    MethodKind::Dcm
+fn default_method() -> Method {
+    Method::Dcm
 }
 fn default_steps() -> usize {
     700
@@ -233,6 +180,27 @@ impl Scenario {
             .iter()
             .map(|r| Vec2::new(r.goal[0], r.goal[1]))
             .collect()
+    }
+
+    /// What the policy runs ([`dcm_core::policy::Policy`]): the scenario's method with
+    /// `planner`, the obstacle rows' radius R_obs + spacing. The controller and the
+    /// simulator both build their policy from this.
+    pub fn method_spec(&self, planner: Planner) -> MethodSpec {
+        let mut control = self.control;
+        control.r_obs = self.obstacle_radius();
+        MethodSpec {
+            method: self.method,
+            planner,
+            control,
+            task: self.task,
+            mccst: self.mccst,
+            eps: self.data.eps,
+            barrier: self.barrier,
+            prior: self.data.prior,
+            kernel: (self.gp.sigma_f, self.gp.length),
+            evaluation: self.evaluation,
+            max_gp_points: self.gp.budget.max(1),
+        }
     }
 
     /// Radius used in the obstacle rows (see [`ObstacleParams::spacing`]).
@@ -437,7 +405,7 @@ goal = [-4.0, 3.8]
     fn parses_defaults_and_rejects_unknown_keys() {
         let s = Scenario::parse("t.toml", MINIMAL).unwrap();
         assert_eq!(s.steps, 700);
-        assert_eq!(s.method, MethodKind::Dcm);
+        assert_eq!(s.method, Method::Dcm);
         let bad = format!("{MINIMAL}\n[control]\ngama = 1.0\n");
         let e = Scenario::parse("t.toml", &bad).unwrap_err().to_string();
         assert!(e.contains("gama") && e.contains("t.toml"), "{e}");

@@ -3,12 +3,12 @@
 
 #![allow(dead_code)]
 
-use dcm_controller::setup::GpPrior;
 use dcm_controller::{ControllerSetup, Method, Timing};
 use dcm_core::Vec2;
 use dcm_core::gp::{GpParams, OnlineGp};
 use dcm_core::gp_dense::LocalParams;
 use dcm_core::link::BarrierForm;
+use dcm_core::policy::{MccstParams, MethodSpec, Planner, TaskParams};
 use dcm_core::prior::PriorMean;
 use dcm_core::step::ControlParams;
 use dcm_core::unicycle::{DriveParams, Pose};
@@ -55,11 +55,23 @@ pub fn setup(method: Method) -> ControllerSetup {
     control.qp.time_limit = 2.0;
     ControllerSetup {
         ids: vec![0, 1, 2],
-        method,
-        control,
-        gain: 1.0,
-        warmup_ns: 0,
-        warmup_still: false,
+        spec: MethodSpec {
+            method,
+            planner: Planner::Deployed,
+            control,
+            task: TaskParams {
+                gain: 1.0,
+                warmup_s: 0.0,
+                warmup_still: false,
+            },
+            mccst: MccstParams::default(),
+            eps: EPS,
+            barrier: FORM,
+            prior: PriorMean::None,
+            kernel: (3.0, 0.4),
+            evaluation: LocalParams::default(),
+            max_gp_points: MAX_GP_POINTS,
+        },
         // Robots 0 and 1 are pulled apart, robot 2 upwards.
         goals: vec![
             Vec2::new(-2.0, -0.3),
@@ -72,14 +84,6 @@ pub fn setup(method: Method) -> ControllerSetup {
             Vec2::new(5.0, 5.0),
             Vec2::new(-3.0, 4.0),
         ],
-        eps: EPS,
-        evaluation: LocalParams::default(),
-        prior: GpPrior {
-            sigma_f: 3.0,
-            length: 0.4,
-            form: FORM,
-            mean: PriorMean::None,
-        },
         drive: DriveParams::default(),
         timing: Timing {
             period_ns: 50_000_000,
@@ -89,8 +93,14 @@ pub fn setup(method: Method) -> ControllerSetup {
             reading_max_age_ns: 1_000_000_000,
             reading_future_ns: 100_000_000,
         },
-        max_gp_points: MAX_GP_POINTS,
     }
+}
+
+/// [`setup`] for MCCST with range R_c and its tolerance.
+pub fn setup_mccst(range: f64, tolerance: f64) -> ControllerSetup {
+    let mut s = setup(Method::Mccst);
+    s.spec.mccst = MccstParams { range, tolerance };
+    s
 }
 
 /// A GP trained on strong links around the team's positions: label = 12 - 10 d dB above eps

@@ -2,9 +2,9 @@
 
 use iceoryx2::prelude::*;
 
-use super::{
-    Header, MAX_ROBOTS, WHEEL_UNIT_MM_S, bounded, bounded_mut, push_bounded, zeroable_message,
-};
+use dcm_robot_model::{KheperaIv, RobotModel};
+
+use super::{Header, MAX_ROBOTS, bounded, bounded_mut, push_bounded, zeroable_message};
 use crate::MsgError;
 
 /// Bits of [`WheelCommand::flags`].
@@ -43,7 +43,7 @@ impl TryFrom<u32> for CommandMode {
     }
 }
 
-/// One robot's wheel speeds in Khepera units (1 unit = [`WHEEL_UNIT_MM_S`] mm/s; 8 bytes).
+/// One robot's wheel speeds in Khepera units (1 unit = [`super::WHEEL_UNIT_MM_S`] mm/s; 8 bytes).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[type_name("dcm::v1::WheelCommand")]
@@ -59,10 +59,10 @@ pub struct WheelCommand {
 }
 
 impl WheelCommand {
-    /// Converts a wheel speed in m/s to Khepera units: rounded to the nearest unit, saturated to
-    /// the `i16` range; NaN becomes 0.
+    /// Converts a wheel speed in m/s to Khepera units ([`RobotModel::units_from_m_s`] of
+    /// [`KheperaIv`]): rounded to the nearest unit, saturated to the `i16` range; NaN becomes 0.
     pub fn units_from_m_s(speed_m_s: f64) -> i16 {
-        let units = (speed_m_s * 1000.0 / WHEEL_UNIT_MM_S).round();
+        let units = KheperaIv.units_from_m_s(speed_m_s).round();
         if units.is_nan() {
             0
         } else {
@@ -71,9 +71,9 @@ impl WheelCommand {
         }
     }
 
-    /// Converts Khepera units to m/s.
+    /// Converts Khepera units to m/s ([`RobotModel::m_s_from_units`] of [`KheperaIv`]).
     pub fn m_s_from_units(units: i16) -> f64 {
-        f64::from(units) * WHEEL_UNIT_MM_S / 1000.0
+        KheperaIv.m_s_from_units(units)
     }
 }
 

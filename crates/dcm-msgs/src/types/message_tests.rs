@@ -203,6 +203,17 @@ fn wheel_unit_conversion() {
 }
 
 #[test]
+fn wheel_units_are_the_robot_models() {
+    use dcm_robot_model::{KheperaIv, RobotModel};
+    let k = KheperaIv;
+    assert_eq!(WHEEL_UNIT_MM_S, k.wheel_unit_mm_s());
+    for u in -k.max_wheel_units()..=k.max_wheel_units() {
+        assert_eq!(WheelCommand::m_s_from_units(u), k.m_s_from_units(u));
+        assert_eq!(WheelCommand::units_from_m_s(k.m_s_from_units(u)), u);
+    }
+}
+
+#[test]
 fn task_places_bounded() {
     let mut m = fresh::<TaskPlaces>();
     m.push([1.0, 2.0]).unwrap();

@@ -49,8 +49,9 @@ pub const MAX_ROBOTS: usize = 64;
 pub const MAX_LINKS: usize = MAX_ROBOTS * (MAX_ROBOTS - 1);
 /// Most active points of the published GP model.
 pub const MAX_GP_POINTS: usize = 2000;
-/// Khepera IV motor speed unit in mm/s per unit of [`WheelCommand::left`] / [`WheelCommand::right`].
-pub const WHEEL_UNIT_MM_S: f64 = 0.6781;
+/// Khepera IV motor speed unit in mm/s per unit of [`WheelCommand::left`] / [`WheelCommand::right`]
+/// ([`dcm_robot_model::KheperaIv::WHEEL_UNIT_MM_S`]).
+pub const WHEEL_UNIT_MM_S: f64 = dcm_robot_model::KheperaIv::WHEEL_UNIT_MM_S;
 
 mod sealed {
     /// Restricts [`super::Message`] to the types of this module: its `init_in_place` is trusted

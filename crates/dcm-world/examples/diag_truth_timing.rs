@@ -1,5 +1,5 @@
 //! Times the ground-truth fields on the shipped dataset:
-//! `cargo run --release -p dcm-world --example truth_timing`.
+//! `cargo run --release -p dcm-world --example diag_truth_timing`.
 
 use std::hint::black_box;
 use std::time::Instant;

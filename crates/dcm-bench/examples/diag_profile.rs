@@ -1,7 +1,7 @@
 //! Profiling target: one (N, Q) cell of the controller-step benchmark, the production step
 //! (`Tick::run`) or the exact-ranking comparison, for `perf record` /
 //! `valgrind --tool=callgrind`.
-//! `cargo run --release -p dcm-bench --example profile -- <n> <q> <production|exact> [ticks]`
+//! `cargo run --release -p dcm-bench --example diag_profile -- <n> <q> <production|exact> [ticks]`
 use dcm_bench::ctrl::{self, CellBudget};
 use dcm_bench::scene::{self, Env};
 
@@ -15,7 +15,7 @@ fn main() -> anyhow::Result<()> {
     let env = Env::load()?;
     let team = scene::team(&env, n, 1000 * n as u64 + 7);
     let (mut gp, _) = scene::filled_gp(&env, &team, q, 17 + q as u64)?;
-    let packed = ctrl::Packed::of(&mut gp);
+    let packed = ctrl::packed_of(&mut gp);
     let budget = CellBudget {
         max_ticks: ticks,
         min_ticks: ticks,

@@ -1,5 +1,5 @@
 //! Profiling target for GP append + evict at a full active set:
-//! `cargo run --release -p dcm-bench --example evict -- <q> <adds>`
+//! `cargo run --release -p dcm-bench --example diag_evict -- <q> <adds>`
 use dcm_bench::scene::{self, Env};
 use dcm_bench::stats::Summary;
 use dcm_core::gp::Admission;

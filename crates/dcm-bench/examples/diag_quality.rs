@@ -1,6 +1,6 @@
 //! The production planner's trees (local-GP ranking) against the exact-ranking planner's for
 //! one (N, Q):
-//! `cargo run --release -p dcm-bench --example quality -- <n> <q> <ticks> [scenario.toml]`
+//! `cargo run --release -p dcm-bench --example diag_quality -- <n> <q> <ticks> [scenario.toml]`
 use dcm_bench::ctrl;
 use dcm_bench::scene::{self, Env};
 fn main() -> anyhow::Result<()> {
@@ -14,7 +14,7 @@ fn main() -> anyhow::Result<()> {
     };
     let team = scene::team(&env, n, 1000 * n as u64 + 7);
     let (mut gp, _) = scene::filled_gp(&env, &team, q, 17 + q as u64)?;
-    let packed = ctrl::Packed::of(&mut gp);
+    let packed = ctrl::packed_of(&mut gp);
     println!(
         "{:?}",
         ctrl::quality(&env, &team, &packed, ticks, 5 + n as u64)

@@ -1,7 +1,7 @@
 //! Throughput of the exact posterior: the controller's evaluation layout
 //! (`dcm_core::gp_dense::DenseGp::exact`, blocked faer solves) against the packed view
 //! (`gp_view`), for a few (N, Q, m = queries per call; the controller verifies 2 (N - 1)
-//! tree links at a time). `cargo run --release -p dcm-bench --example exact`
+//! tree links at a time). `cargo run --release -p dcm-bench --example diag_exact`
 use dcm_bench::{ctrl, scene};
 use dcm_core::gp::{GpInput, Posterior};
 use dcm_core::gp_dense::DenseGp;
@@ -19,7 +19,7 @@ fn main() -> anyhow::Result<()> {
     ] {
         let team = scene::team(&env, n, 1000 * n as u64 + 7);
         let (mut gp, _) = scene::filled_gp(&env, &team, q, 17)?;
-        let packed = ctrl::Packed::of(&mut gp);
+        let packed = ctrl::packed_of(&mut gp);
         let mut d = DenseGp::new(q, m);
         d.load(&packed.view())?;
         let qs: Vec<GpInput> = (0..m)

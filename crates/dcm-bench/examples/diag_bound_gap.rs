@@ -1,6 +1,6 @@
 //! How conservative the rows' bound is: h_exact - h_bound (dB, >= 0) over the directed links
 //! of pairs closer than 1.5 m, for subsets of 8, 16 and 32 points, and the time per link:
-//! `cargo run --release -p dcm-bench --example bound_gap -- <n> <q>`
+//! `cargo run --release -p dcm-bench --example diag_bound_gap -- <n> <q>`
 use std::time::Instant;
 
 use dcm_bench::ctrl;
@@ -19,7 +19,7 @@ fn main() -> anyhow::Result<()> {
     let env = Env::load()?;
     let team = scene::team(&env, n, 1000 * n as u64 + 7);
     let (mut gp, _) = scene::filled_gp(&env, &team, q, 17 + q as u64)?;
-    let packed = ctrl::Packed::of(&mut gp);
+    let packed = ctrl::packed_of(&mut gp);
     let setup = ctrl::setup(&env, &team, q);
     let mut model = ctrl::link_model(&setup, &packed);
     let mut qs = vec![];

@@ -24,7 +24,7 @@ fn main() -> anyhow::Result<()> {
     )
     .unwrap();
     s.seed = seed;
-    let r = dcm_sim::run::run(&env, &s, dcm_sim::run::Method::Dcm)?;
+    let r = dcm_sim::run::run(&env, &s, dcm_sim::run::RunMethod::DCM)?;
     let first = r.records.iter().position(|x| x.lambda2_smooth <= 0.0);
     println!("first loss {first:?}");
     let outcomes: std::collections::BTreeMap<String, usize> =

@@ -1,6 +1,6 @@
 //! Measures the model publish (fill the loaned snapshot in place + send) at q = 1000 over real
 //! iceoryx2 shared memory with one subscriber:
-//! `cargo run --release -p dcm-ingest --example publish_time [q] [repeats]`.
+//! `cargo run --release -p dcm-ingest --example diag_publish_time [q] [repeats]`.
 
 use std::time::Instant;
 

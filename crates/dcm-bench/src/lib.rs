@@ -4,6 +4,8 @@
 //!
 //! Timing numbers live in benchmark output only: no test asserts on a duration.
 
+#![warn(missing_docs)]
+
 pub mod ctrl;
 pub mod e2e;
 pub mod ingest;

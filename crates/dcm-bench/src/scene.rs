@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use dcm_core::Vec2;
-use dcm_core::data::IngestCounts;
+use dcm_core::data::{DataRuleExt, IngestCounts};
 use dcm_core::gp::{GpParams, OnlineGp};
 use dcm_world::scenario::{RobotSpec, Scenario, random_team};
 use dcm_world::{OccupancyMap, ReadingModel, RssiField, SmoothConfig, SmoothTruth, World};

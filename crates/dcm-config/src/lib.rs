@@ -1,11 +1,16 @@
 //! The site configuration shared by the three daemons (`dcm-controller`, `dcm-ingest`,
 //! `dcm-bridge`). One TOML file describes the site: the robots and their addresses, the
-//! scenario (task places and every method parameter, see `dcm_world::scenario`), the world
+//! scenario (task places and every method parameter, see `dcm_params::scenario`), the world
 //! folder (map and, in simulation, the RSSI ground truth), rates, timeouts and the state
 //! directory. Every process loads and validates the same file at start (`--check-config`
 //! does only that); errors name the key.
+//!
+//! The parameters come from `dcm-params` alone, so a daemon that only reads this file (the
+//! bridge) links none of the method's numerics.
 
-use dcm_world::scenario::{MAX_ROBOTS, Scenario, ScenarioError};
+#![warn(missing_docs)]
+
+use dcm_params::{FileError, MAX_ROBOTS, Scenario, parse_toml, read_file};
 use serde::Deserialize;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -140,44 +145,9 @@ fn default_prefix() -> String {
     "dcm".into()
 }
 
-/// Errors of the site configuration.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    /// The file could not be read.
-    #[error("{file}: {source}")]
-    Io {
-        /// The file.
-        file: String,
-        /// The cause.
-        source: std::io::Error,
-    },
-    /// TOML syntax, a wrong type or an unknown key (toml's message names it).
-    #[error("{file}: {message}")]
-    Toml {
-        /// The file.
-        file: String,
-        /// The message.
-        message: String,
-    },
-    /// A value out of range.
-    #[error("{file}: `{key}`: {reason}")]
-    Invalid {
-        /// The file.
-        file: String,
-        /// The key.
-        key: String,
-        /// Why.
-        reason: String,
-    },
-    /// The referenced scenario is invalid.
-    #[error("{file}: scenario: {source}")]
-    Scenario {
-        /// The site file.
-        file: String,
-        /// The scenario's error.
-        source: ScenarioError,
-    },
-}
+/// Errors of the site configuration: the parameter files' one error type (a scenario that
+/// does not load is [`FileError::Referenced`] under the key `scenario`).
+pub type ConfigError = FileError;
 
 /// A loaded site: the file's contents with paths resolved, and the scenario.
 #[derive(Debug, Clone)]
@@ -193,21 +163,13 @@ pub struct Site {
 impl Site {
     /// Loads and validates a site file (paths are relative to the file's folder).
     pub fn load(path: &Path) -> Result<Site, ConfigError> {
-        let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            file: file.clone(),
-            source,
-        })?;
-        Site::parse(path, &text)
+        Site::parse(path, &read_file(path)?)
     }
 
     /// Parses and validates site text as if read from `path`.
     pub fn parse(path: &Path, text: &str) -> Result<Site, ConfigError> {
         let file = path.display().to_string();
-        let mut config: SiteConfig = toml::from_str(text).map_err(|e| ConfigError::Toml {
-            file: file.clone(),
-            message: e.to_string(),
-        })?;
+        let mut config: SiteConfig = parse_toml(&file, text)?;
         let base = path.parent().unwrap_or(Path::new("."));
         for p in [
             &mut config.scenario,
@@ -219,9 +181,10 @@ impl Site {
             }
         }
         let scenario =
-            Scenario::load(&config.scenario).map_err(|source| ConfigError::Scenario {
+            Scenario::load(&config.scenario).map_err(|source| FileError::Referenced {
                 file: file.clone(),
-                source,
+                key: "scenario".into(),
+                source: Box::new(source),
             })?;
         let site = Site {
             config,
@@ -233,11 +196,7 @@ impl Site {
     }
 
     fn invalid(&self, key: impl Into<String>, reason: impl Into<String>) -> ConfigError {
-        ConfigError::Invalid {
-            file: self.path.display().to_string(),
-            key: key.into(),
-            reason: reason.into(),
-        }
+        FileError::invalid(self.path.display().to_string(), key, reason)
     }
 
     fn validate(&self) -> Result<(), ConfigError> {
@@ -383,5 +342,17 @@ addr = "127.0.0.1:47805"
         let e = Site::parse(&cfg_path(), &t).unwrap_err().to_string();
         assert!(e.contains("robots[4].addr"), "{e}");
         assert!(Site::parse(&cfg_path(), &site_text("")).is_ok());
+    }
+
+    #[test]
+    fn a_scenario_that_does_not_load_is_named_under_its_key() {
+        let t = site_text("").replace("paper-5.toml", "no-such-scenario.toml");
+        let e = Site::parse(&cfg_path(), &t).unwrap_err();
+        assert!(matches!(e, ConfigError::Referenced { .. }));
+        let e = e.to_string();
+        assert!(
+            e.contains("site.toml: `scenario`: ") && e.contains("no-such-scenario.toml"),
+            "{e}"
+        );
     }
 }

@@ -44,6 +44,8 @@
 //! on the logging thread; the loop only `try_send`s fixed-size events. `WATCHDOG=1` is one
 //! datagram every half watchdog period.
 
+#![warn(missing_docs)]
+
 pub mod daemon;
 pub mod error;
 pub mod hold;

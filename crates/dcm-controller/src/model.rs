@@ -12,7 +12,7 @@ use std::ops::Deref;
 
 use dcm_core::gp_view::{PackedGp, ViewError};
 use dcm_core::link::BarrierForm;
-use dcm_msgs::{BarrierKind, Message, ModelSnapshot, MsgError};
+use dcm_msgs::{Message, ModelSnapshot, MsgError};
 
 /// Why a snapshot was rejected.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -39,9 +39,9 @@ pub enum ModelReject {
         /// The site's eps.
         site: f64,
     },
-    /// Barrier parameters invalid.
+    /// Barrier kind or parameters invalid ([`ModelSnapshot::barrier`]).
     #[error("barrier: {0}")]
-    Barrier(&'static str),
+    Barrier(MsgError),
 }
 
 /// A borrowed, already checked snapshot: what one tick evaluates.
@@ -69,7 +69,7 @@ impl<'a> ModelRef<'a> {
                 sigma_f: s.sigma_f,
                 length: s.length,
             },
-            form: barrier_form(s)?,
+            form: s.barrier().map_err(ModelReject::Barrier)?,
             seq: s.header.seq,
             stamp_ns: s.header.stamp_ns,
         })
@@ -78,24 +78,6 @@ impl<'a> ModelRef<'a> {
     /// Number of active points Q.
     pub fn q(&self) -> usize {
         self.gp.x.len()
-    }
-}
-
-/// The barrier form a snapshot asks for: the paper's h = mu - sigma^2 (eq. gaussian) or the
-/// lower confidence bound h = mu - beta sigma - margin.
-pub fn barrier_form(s: &ModelSnapshot) -> Result<BarrierForm, ModelReject> {
-    match s.barrier_kind()? {
-        BarrierKind::Paper => Ok(BarrierForm::Paper),
-        BarrierKind::Lcb => {
-            let (beta, margin) = (s.barrier_beta, s.barrier_margin);
-            if !(beta.is_finite() && beta >= 0.0) {
-                return Err(ModelReject::Barrier("beta must be finite and >= 0"));
-            }
-            if !margin.is_finite() {
-                return Err(ModelReject::Barrier("margin must be finite"));
-            }
-            Ok(BarrierForm::Lcb { beta, margin })
-        }
     }
 }
 
@@ -223,9 +205,10 @@ mod tests {
         m.sigma_f = 3.0;
         m.length = 0.4;
         m.eps = -25.0;
-        m.set_barrier_kind(BarrierKind::Lcb);
-        m.barrier_beta = 1.0;
-        m.barrier_margin = 2.0;
+        m.set_barrier(BarrierForm::Lcb {
+            beta: 1.0,
+            margin: 2.0,
+        });
         // L = diag(2): a valid factor.
         for i in 0..q {
             let mut row = vec![0.0; i + 1];

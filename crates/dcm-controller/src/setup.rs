@@ -4,7 +4,6 @@
 
 use dcm_config::Site;
 use dcm_core::Vec2;
-use dcm_core::link::BarrierForm;
 use dcm_core::policy::{Method, MethodSpec, Planner};
 use dcm_core::unicycle::DriveParams;
 use dcm_msgs::MAX_GP_POINTS;
@@ -122,14 +121,9 @@ impl ControllerSetup {
                 "must be finite",
             ));
         }
-        if let BarrierForm::Lcb { beta, margin } = s.barrier
-            && !(beta.is_finite() && beta >= 0.0 && margin.is_finite())
-        {
-            return Err(ControllerError::invalid(
-                "scenario barrier",
-                "beta must be finite and >= 0, margin finite",
-            ));
-        }
+        s.barrier
+            .validate()
+            .map_err(|r| ControllerError::invalid("scenario barrier", r))?;
         s.data
             .prior
             .validate()

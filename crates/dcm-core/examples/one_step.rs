@@ -6,7 +6,7 @@
 //! `cargo run --release -p dcm-core --example one_step`
 
 use dcm_core::Vec2;
-use dcm_core::data::IngestCounts;
+use dcm_core::data::{DataRuleExt, IngestCounts};
 use dcm_core::gp::OnlineGp;
 use dcm_core::gp_view::PackedGpBuf;
 use dcm_core::policy::{ModelInput, Planner, Policy, PolicyInput, Snapshot};

@@ -4,30 +4,9 @@
 use crate::Vec2;
 use crate::gp::{Admission, GpError, OnlineGp};
 use crate::link::link_input;
-use crate::prior::PriorMean;
-use serde::Deserialize;
+use std::borrow::Borrow;
 
-/// Thresholds of the communication model (Sec. III-B).
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct DataRule {
-    /// Strong-link threshold eps (dB): the label is R - eps, so h >= 0 means R >= eps.
-    pub eps: f64,
-    /// Admission threshold psi (dB): weaker readings are not learned from.
-    pub psi: f64,
-    /// The prior mean the GP learns the residual of (see [`crate::prior`]).
-    pub prior: PriorMean,
-}
-
-impl Default for DataRule {
-    fn default() -> Self {
-        Self {
-            eps: -25.0,
-            psi: -30.0,
-            prior: PriorMean::None,
-        }
-    }
-}
+pub use dcm_params::DataRule;
 
 /// Counts of what happened to the offered readings.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -55,9 +34,14 @@ impl IngestCounts {
     }
 }
 
-impl DataRule {
-    /// Offers one reading of link tx -> rx to the GP.
-    pub fn offer(
+/// The data rule applied to the online GP (the rule's thresholds are configuration,
+/// [`DataRule`]; learning from them needs the GP, so it lives here). Implemented for
+/// [`DataRule`] only.
+pub trait DataRuleExt: Borrow<DataRule> {
+    /// Offers one reading of link tx -> rx to the GP: a non-finite reading or position is
+    /// counted as rejected, one below psi as such, otherwise the label R - eps minus the
+    /// prior mean is merged or appended. Errors only when the GP's update fails numerically.
+    fn offer(
         &self,
         gp: &mut OnlineGp,
         tx: Vec2,
@@ -65,16 +49,17 @@ impl DataRule {
         rssi: f64,
         counts: &mut IngestCounts,
     ) -> Result<(), GpError> {
+        let rule: &DataRule = self.borrow();
         if !rssi.is_finite() {
             counts.rejected += 1;
             return Ok(());
         }
-        if rssi < self.psi {
+        if rssi < rule.psi {
             counts.below_psi += 1;
             return Ok(());
         }
-        let (m, _, _) = self.prior.label_mean(tx, rx, self.eps);
-        match gp.add(link_input(tx, rx), rssi - self.eps - m) {
+        let (m, _, _) = rule.prior.label_mean(tx, rx, rule.eps);
+        match gp.add(link_input(tx, rx), rssi - rule.eps - m) {
             Ok(Admission::Merged(_)) => counts.merged += 1,
             Ok(Admission::Appended) => counts.appended += 1,
             Ok(Admission::AppendedWithEviction) => {
@@ -87,3 +72,5 @@ impl DataRule {
         Ok(())
     }
 }
+
+impl DataRuleExt for DataRule {}

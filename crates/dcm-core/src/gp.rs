@@ -21,41 +21,11 @@ use faer::linalg::triangular_solve::{
     solve_lower_triangular_in_place, solve_upper_triangular_in_place,
 };
 use faer::{Mat, MatMut, Par};
-use serde::Deserialize;
+
+pub use dcm_params::GpParams;
 
 /// A point of the GP's input space: (x_tx, y_tx, x_rx, y_rx) in metres.
 pub type GpInput = [f64; 4];
-
-/// Hyperparameters and active-set rules of the GP.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct GpParams {
-    /// Kernel signal standard deviation sigma_f (dB). The paper uses 1.
-    pub sigma_f: f64,
-    /// Kernel length scale l (m). The paper uses 0.5.
-    pub length: f64,
-    /// Observation noise variance of one sample (dB^2). The paper gives none.
-    pub noise_var: f64,
-    /// Largest number of active points Q.
-    pub budget: usize,
-    /// Samples closer than this (Euclidean in R^4, m) to an active point are merged into it.
-    pub merge_radius: f64,
-    /// A merged point's noise variance is `noise_var / min(count, count_cap)`.
-    pub count_cap: u32,
-}
-
-impl Default for GpParams {
-    fn default() -> Self {
-        Self {
-            sigma_f: 5.0,
-            length: 0.5,
-            noise_var: 9.0,
-            budget: 1000,
-            merge_radius: 0.05,
-            count_cap: 4,
-        }
-    }
-}
 
 /// Errors of the GP.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -501,8 +471,9 @@ fn validate(p: &GpParams) -> Result<(), GpError> {
     Ok(())
 }
 
+/// The squared Euclidean distance of two GP inputs in R^4 (m^2): the kernel's argument.
 #[inline]
-fn dist2(a: &GpInput, b: &GpInput) -> f64 {
+pub fn dist2(a: &GpInput, b: &GpInput) -> f64 {
     let d0 = a[0] - b[0];
     let d1 = a[1] - b[1];
     let d2 = a[2] - b[2];

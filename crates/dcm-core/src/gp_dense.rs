@@ -19,7 +19,7 @@
 //!   planner uses it only to rank candidate edges (weights and certified class, eq.
 //!   weight_gaussian); see [`crate::step`].
 
-use crate::gp::{GpInput, Posterior};
+use crate::gp::{GpInput, Posterior, dist2};
 use crate::gp_view::PackedGp;
 use crate::link::{BarrierForm, LinkEval, LinkModel, LinkQuery, barrier_eval, link_input};
 use crate::prior::PriorMean;
@@ -28,8 +28,7 @@ use faer::linalg::triangular_solve::{
 };
 use faer::{Mat, Par};
 
-/// Largest local subset.
-pub const MAX_LOCAL: usize = 32;
+pub use dcm_params::{LocalParams, MAX_LOCAL};
 
 /// Cut-off of [`DenseGp::mean_lower_bound`]: points with |x_i - x*|^2 / (2 l^2) above it are left
 /// out (their kernel is below sigma_f^2 e^-25 = 1.4e-11 sigma_f^2) and bounded instead.
@@ -488,15 +487,6 @@ fn col_ref(m: &Mat<f64>, j: usize) -> &[f64] {
     m.col_as_slice(j)
 }
 
-#[inline]
-fn dist2(a: &GpInput, b: &GpInput) -> f64 {
-    let d0 = a[0] - b[0];
-    let d1 = a[1] - b[1];
-    let d2 = a[2] - b[2];
-    let d3 = a[3] - b[3];
-    d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3
-}
-
 /// Most points of a k-d tree leaf.
 const KD_LEAF: usize = 16;
 
@@ -579,47 +569,6 @@ impl Knn {
             k -= 1;
         }
         self.best[k] = (d, i);
-    }
-}
-
-/// Settings of the local approximations: the edge ranking's and the rows' bound.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct LocalParams {
-    /// Points of each ranking GP (at most [`MAX_LOCAL`]).
-    pub ranking_points: usize,
-    /// Only points whose transmitter lies within this distance (m) of the link's
-    /// transmitter are searched for the ranking.
-    pub ranking_radius: f64,
-    /// Points of the variance subset of the rows' conservative bound ([`DenseGp::bound`]:
-    /// the nearest in R^4, at most [`MAX_LOCAL`]); 0 builds the rows from the exact
-    /// posterior ([`DenseGp::exact`], two O(Q^2) triangular solves per link).
-    pub row_points: usize,
-}
-
-impl LocalParams {
-    /// Checks the ranges; the error names the key.
-    pub fn validate(&self) -> Result<(), String> {
-        if self.ranking_points == 0 || self.ranking_points > MAX_LOCAL {
-            return Err(format!("ranking_points must be in 1..={MAX_LOCAL}"));
-        }
-        if !(self.ranking_radius.is_finite() && self.ranking_radius > 0.0) {
-            return Err("ranking_radius must be a positive number of metres".into());
-        }
-        if self.row_points > MAX_LOCAL {
-            return Err(format!("row_points must be in 0..={MAX_LOCAL}"));
-        }
-        Ok(())
-    }
-}
-
-impl Default for LocalParams {
-    fn default() -> Self {
-        Self {
-            ranking_points: 8,
-            ranking_radius: 1.0,
-            row_points: MAX_LOCAL,
-        }
     }
 }
 
@@ -720,6 +669,7 @@ impl LinkModel for DenseGpLinkModel {
 mod tests {
     use super::*;
     use crate::gp::{GpParams, OnlineGp};
+    use crate::link::form_barrier;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -838,7 +788,7 @@ mod tests {
             }
             assert!(b.var >= p.var - 1e-9, "{} < {}", b.var, p.var);
             for f in &forms {
-                assert!(f.apply(&b).0 <= f.apply(&p).0 + 1e-9);
+                assert!(form_barrier(f, &b).0 <= form_barrier(f, &p).0 + 1e-9);
             }
         }
         // No subset: the prior variance.

@@ -7,7 +7,7 @@
 //! the packed rows (forward substitution row by row, backward substitution as row axpys), so
 //! every access is contiguous.
 
-use crate::gp::{GpInput, OnlineGp, Posterior};
+use crate::gp::{GpInput, OnlineGp, Posterior, dist2};
 
 /// A borrowed GP: everything needed to evaluate the posterior.
 #[derive(Debug, Clone, Copy)]
@@ -210,15 +210,6 @@ impl PackedGpBuf {
             length: self.length,
         }
     }
-}
-
-#[inline]
-fn dist2(a: &GpInput, b: &GpInput) -> f64 {
-    let mut s = 0.0;
-    for d in 0..4 {
-        s += (a[d] - b[d]) * (a[d] - b[d]);
-    }
-    s
 }
 
 #[cfg(test)]

@@ -17,6 +17,8 @@
 //!   planner), shared by the controller and the simulator;
 //! - [`unicycle`]: single integrator -> Khepera IV wheel speeds.
 
+#![warn(missing_docs)]
+
 pub mod cbf;
 pub mod data;
 pub mod fit;
@@ -31,5 +33,4 @@ pub mod qp;
 pub mod step;
 pub mod unicycle;
 
-/// A planar position or velocity in metres (per second), world frame.
-pub type Vec2 = nalgebra::Vector2<f64>;
+pub use dcm_params::Vec2;

@@ -5,7 +5,8 @@
 use crate::Vec2;
 use crate::gp::{GpInput, OnlineGp, Posterior};
 use crate::prior::PriorMean;
-use serde::Deserialize;
+
+pub use dcm_params::BarrierForm;
 
 /// h of one directed link and its gradient split into the transmitter's and the receiver's
 /// 2-vectors (eq. gp_derivate: X = (x_i, x_j)).
@@ -48,56 +49,6 @@ pub trait LinkModel {
     }
 }
 
-/// How the GP posterior becomes the barrier h.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum BarrierForm {
-    /// The paper's h = mu - sigma^2 (eq. gaussian).
-    Paper,
-    /// A lower confidence bound h = mu - beta sigma - margin (dB): the link is certified only
-    /// when the signal is at least `margin` dB above eps with confidence `beta` standard
-    /// deviations. `margin` covers what the GP cannot see: the difference between the
-    /// smoothed field that the GP learns and what a single reading shows.
-    Lcb {
-        /// Confidence multiplier on sigma.
-        beta: f64,
-        /// Fixed margin (dB).
-        margin: f64,
-    },
-}
-
-impl Default for BarrierForm {
-    fn default() -> Self {
-        BarrierForm::Lcb {
-            beta: 1.0,
-            margin: 2.0,
-        }
-    }
-}
-
-impl BarrierForm {
-    /// h and dh/dX from a posterior.
-    pub fn apply(&self, p: &Posterior) -> (f64, [f64; 4]) {
-        match *self {
-            BarrierForm::Paper => {
-                let mut g = [0.0; 4];
-                for (d, gd) in g.iter_mut().enumerate() {
-                    *gd = p.dmean[d] - p.dvar[d];
-                }
-                (p.mean - p.var, g)
-            }
-            BarrierForm::Lcb { beta, margin } => {
-                let sigma = p.var.max(1e-12).sqrt();
-                let mut g = [0.0; 4];
-                for (d, gd) in g.iter_mut().enumerate() {
-                    *gd = p.dmean[d] - beta * p.dvar[d] / (2.0 * sigma);
-                }
-                (p.mean - beta * sigma - margin, g)
-            }
-        }
-    }
-}
-
 /// DCM's link model: the online GP of `gp.rs` with a barrier form.
 pub struct GpLinkModel {
     /// The GP (labels are R - eps in dB).
@@ -129,6 +80,28 @@ impl GpLinkModel {
     }
 }
 
+/// h and dh/dX of a posterior under a barrier form: the paper's h = mu - sigma^2, or the
+/// lower confidence bound h = mu - beta sigma - margin (sigma floored at 1e-6 dB).
+pub fn form_barrier(form: &BarrierForm, p: &Posterior) -> (f64, [f64; 4]) {
+    match *form {
+        BarrierForm::Paper => {
+            let mut g = [0.0; 4];
+            for (d, gd) in g.iter_mut().enumerate() {
+                *gd = p.dmean[d] - p.dvar[d];
+            }
+            (p.mean - p.var, g)
+        }
+        BarrierForm::Lcb { beta, margin } => {
+            let sigma = p.var.max(1e-12).sqrt();
+            let mut g = [0.0; 4];
+            for (d, gd) in g.iter_mut().enumerate() {
+                *gd = p.dmean[d] - beta * p.dvar[d] / (2.0 * sigma);
+            }
+            (p.mean - beta * sigma - margin, g)
+        }
+    }
+}
+
 /// h and its gradients from a residual posterior and the prior mean of the link.
 pub fn barrier_eval(
     form: &BarrierForm,
@@ -136,7 +109,7 @@ pub fn barrier_eval(
     q: &LinkQuery,
     p: &Posterior,
 ) -> LinkEval {
-    let (h, g) = form.apply(p);
+    let (h, g) = form_barrier(form, p);
     let (m, gt, gr) = prior.0.label_mean(q.tx, q.rx, prior.1);
     LinkEval {
         h: h + m,

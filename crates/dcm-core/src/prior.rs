@@ -5,63 +5,7 @@
 //! the physics everyone knows (signal falls with distance) and leaves it to learn the
 //! residual: y = R - eps - (R_pl(d) - eps). With `None` the model is the paper's.
 
-use crate::Vec2;
-use serde::Deserialize;
-
-/// The prior mean of the RSSI field.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum PriorMean {
-    /// Zero mean on R - eps (the paper).
-    #[default]
-    None,
-    /// Log-distance path loss R_pl(d) = a_db - 10 n log10(max(d, d_min)).
-    PathLoss {
-        /// RSSI at 1 m (dB).
-        a_db: f64,
-        /// Path-loss exponent.
-        n: f64,
-        /// Distances below this count as this (m); keeps the mean finite.
-        d_min: f64,
-    },
-}
-
-impl PriorMean {
-    /// The prior of the label R - eps for the link tx -> rx, and its gradients with respect
-    /// to tx and rx.
-    pub fn label_mean(&self, tx: Vec2, rx: Vec2, eps: f64) -> (f64, Vec2, Vec2) {
-        match *self {
-            PriorMean::None => (0.0, Vec2::zeros(), Vec2::zeros()),
-            PriorMean::PathLoss { a_db, n, d_min } => {
-                let diff = tx - rx;
-                let d = diff.norm();
-                if d <= d_min {
-                    let m = a_db - 10.0 * n * d_min.max(1e-6).log10() - eps;
-                    return (m, Vec2::zeros(), Vec2::zeros());
-                }
-                let m = a_db - 10.0 * n * d.log10() - eps;
-                // d/dtx (-10 n log10 d) = -10 n / ln 10 * diff / d^2.
-                let g = -10.0 * n / std::f64::consts::LN_10 * diff / (d * d);
-                (m, g, -g)
-            }
-        }
-    }
-
-    /// Checks the parameters.
-    pub fn validate(&self) -> Result<(), &'static str> {
-        match *self {
-            PriorMean::None => Ok(()),
-            PriorMean::PathLoss { a_db, n, d_min } => {
-                if a_db.is_finite() && n.is_finite() && n >= 0.0 && d_min.is_finite() && d_min > 0.0
-                {
-                    Ok(())
-                } else {
-                    Err("path_loss needs finite a_db, n >= 0 and d_min > 0")
-                }
-            }
-        }
-    }
-}
+pub use dcm_params::PriorMean;
 
 /// Least-squares fit of R = a - 10 n log10(max(d, d_min)) to (distance, rssi) pairs.
 pub fn fit_path_loss(pairs: impl Iterator<Item = (f64, f64)>, d_min: f64) -> Option<PriorMean> {
@@ -93,6 +37,7 @@ pub fn fit_path_loss(pairs: impl Iterator<Item = (f64, f64)>, d_min: f64) -> Opt
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Vec2;
 
     #[test]
     fn gradient_equals_finite_differences_and_fit_recovers_parameters() {

@@ -21,35 +21,8 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
-use serde::Deserialize;
 
-/// Solver settings of the per-step QP.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct QpParams {
-    /// Iteration limit of one solve.
-    pub max_iter: u32,
-    /// Wall-clock limit of one solve (s).
-    pub time_limit: f64,
-    /// Feasibility and gap tolerance.
-    pub tol: f64,
-    /// Penalty rho on the recovery slack.
-    pub slack_penalty: f64,
-    /// A solution may violate a row by at most this much (checked after each solve).
-    pub accept_violation: f64,
-}
-
-impl Default for QpParams {
-    fn default() -> Self {
-        Self {
-            max_iter: 50,
-            time_limit: 0.02,
-            tol: 1e-7,
-            slack_penalty: 1e4,
-            accept_violation: 1e-5,
-        }
-    }
-}
+pub use dcm_params::QpParams;
 
 /// The named outcome of one QP.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -10,99 +10,13 @@ use crate::Vec2;
 use crate::cbf::{CbfRow, collision_row, connectivity_row, link_margin, obstacle_row};
 use crate::graph::{Edge, UnionFind, minimum_spanning_tree};
 use crate::link::{LinkEval, LinkModel, LinkQuery};
-use crate::qp::{QpOutcome, QpParams, solve};
-use serde::Deserialize;
+use crate::qp::{QpOutcome, solve};
 use std::time::Instant;
+
+pub use dcm_params::ControlParams;
 
 /// Added to the weight of an edge the model does not certify (h < 0 in a direction).
 pub const UNCERTIFIED_PENALTY: f64 = 1e9;
-
-/// Control parameters of the method (the paper leaves gamma and alpha open).
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ControlParams {
-    /// CBF class-K gain gamma (kappa(h) = gamma h).
-    pub gamma: f64,
-    /// Speed bound alpha (m/s) of every robot.
-    pub alpha: f64,
-    /// Robot-robot safety distance R_s (m).
-    pub r_s: f64,
-    /// Robot-obstacle safety distance R_obs (m).
-    pub r_obs: f64,
-    /// QP solver settings.
-    pub qp: QpParams,
-    /// Closing distance of the geometric fallback (m; 0 disables it): a tree link that the
-    /// model does not certify (h < 0 in a direction) also gets the disc row
-    /// d/dt (r^2 - ||x_i - x_j||^2) + gamma (r^2 - ||x_i - x_j||^2) >= 0, so the pair closes
-    /// in to r while the model cannot vouch for it. Received signal grows as robots close in
-    /// on average everywhere in the survey, while the GP's gradient in a sparsely measured
-    /// region can be weak or point the wrong way.
-    pub fallback_range: f64,
-    /// Pairs closer than this (m) are ranked, and become candidates when the model
-    /// certifies them; farther pairs are candidates only when measured or in the previous
-    /// tree. Bounds the per-step work at large teams (`inf`: every pair).
-    pub candidate_range: f64,
-    /// Most tree / exact-verification rounds per step (see [`StepPlanner::step`]).
-    pub tree_rounds: usize,
-    /// Class-K gain of a connectivity row whose h < 0 (outside the safe set): hdot >=
-    /// -restore_gamma h. A gain above `gamma` returns a link the model no longer certifies
-    /// faster (any extended class-K function keeps the CBF condition; only its slope
-    /// outside the safe set changes). Defaults to `gamma`'s default.
-    pub restore_gamma: f64,
-    /// While a tree link is not certified (h < 0 in a direction), the QP's nominal controls
-    /// are zero instead of the task's: the team only restores the link (and keeps its
-    /// safety rows) until the model certifies the whole tree again. The paper's guarantee
-    /// (Proposition 1) starts from a certified tree; this keeps the task from pulling the
-    /// team apart while there is none.
-    pub hold_task_while_uncertified: bool,
-    /// With the hold on, the task's controls are scaled by clamp(1 + min h / hold_band, 0, 1)
-    /// (dB) instead of zeroed: a tree link just below certification slows the team, one far
-    /// below stops the task. 0: zeroed as soon as a tree link is uncertified.
-    pub hold_band: f64,
-    /// With the hold on, hold only the robots at either end of an uncertified tree link
-    /// instead of the whole team.
-    pub hold_local: bool,
-    /// Most directed links ranked per step when the ranking is an approximation
-    /// ([`LinkModel::ranking_is_exact`] false), besides the pairs that have no ranking yet
-    /// (new candidates: typically a few per step, every pair on the first step). The other
-    /// candidates keep their last ranking, carried to the current positions to first order
-    /// (h + grad . dx), and are refreshed round-robin, so each is at most
-    /// ceil(candidate links / budget) steps old. Only the choice of the tree uses ranked
-    /// values; its links are evaluated by [`LinkModel::eval`] every step. 0: every candidate
-    /// every step.
-    pub ranking_budget: usize,
-}
-
-impl ControlParams {
-    /// The class-K gain of a connectivity row with barrier value `h`.
-    pub fn link_gain(&self, h: f64) -> f64 {
-        if h < 0.0 {
-            self.restore_gamma
-        } else {
-            self.gamma
-        }
-    }
-}
-
-impl Default for ControlParams {
-    fn default() -> Self {
-        Self {
-            gamma: 1.0,
-            alpha: 0.2,
-            r_s: 0.28,
-            r_obs: 0.28,
-            qp: QpParams::default(),
-            fallback_range: 0.4,
-            candidate_range: 1.5,
-            tree_rounds: 4,
-            restore_gamma: 1.0,
-            hold_task_while_uncertified: false,
-            hold_band: 0.0,
-            hold_local: false,
-            ranking_budget: 128,
-        }
-    }
-}
 
 /// Wall-clock time of each stage of one step (s).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]

@@ -11,6 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+use dcm_world::scenario::ScenarioExt;
 use dcm_world::{RssiField, TruthKind};
 
 use crate::config::FleetConfig;

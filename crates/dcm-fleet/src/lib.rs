@@ -24,6 +24,8 @@
 //!
 //! Use: `Fleet::new(cfg)?`, `fleet.robot_addrs()`, `fleet.run(&stop)?`.
 
+#![warn(missing_docs)]
+
 pub mod config;
 pub mod error;
 pub mod faults;

@@ -12,6 +12,7 @@ use dcm_core::Vec2;
 use dcm_fleet::FleetConfig;
 use dcm_wire::{Message, NodeState, Telemetry};
 use dcm_world::RssiField;
+use dcm_world::scenario::ScenarioExt;
 
 const D: f64 = 0.05;
 const TIMEOUT_MS: f64 = 250.0;

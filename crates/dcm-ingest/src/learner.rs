@@ -8,7 +8,7 @@
 //! [`DataRule::offer`] path, so a restarted ingest rebuilds the same GP: the same records in
 //! the same order give the same inputs, labels and counts.
 
-use dcm_core::data::{DataRule, IngestCounts};
+use dcm_core::data::{DataRule, DataRuleExt, IngestCounts};
 use dcm_core::gp::{GpError, GpParams, OnlineGp};
 
 use crate::pairing::PairedSample;

@@ -78,6 +78,8 @@
 //! psi, rejected (non-finite), GP merges / appends / evictions / errors, pending readings, log
 //! records written / write errors / dropped, snapshots published and publish times.
 
+#![warn(missing_docs)]
+
 pub mod cli;
 pub mod daemon;
 pub mod error;

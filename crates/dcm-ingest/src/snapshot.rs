@@ -9,7 +9,7 @@
 
 use dcm_core::gp::OnlineGp;
 use dcm_core::link::BarrierForm;
-use dcm_msgs::{BarrierKind, ModelSnapshot, MsgError};
+use dcm_msgs::{ModelSnapshot, MsgError};
 
 /// The fixed part of every snapshot.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -58,18 +58,7 @@ impl SnapshotWriter {
         m.sigma_f = self.meta.sigma_f;
         m.length = self.meta.length;
         m.eps = self.meta.eps;
-        match self.meta.barrier {
-            BarrierForm::Paper => {
-                m.set_barrier_kind(BarrierKind::Paper);
-                m.barrier_beta = 0.0;
-                m.barrier_margin = 0.0;
-            }
-            BarrierForm::Lcb { beta, margin } => {
-                m.set_barrier_kind(BarrierKind::Lcb);
-                m.barrier_beta = beta;
-                m.barrier_margin = margin;
-            }
-        }
+        m.set_barrier(self.meta.barrier);
         m.samples_total = samples_total;
         self.alpha.clear();
         self.alpha.extend_from_slice(gp.alpha());
@@ -94,6 +83,7 @@ mod tests {
     use super::*;
     use dcm_core::gp::GpParams;
     use dcm_core::gp_view::PackedGp;
+    use dcm_msgs::BarrierKind;
 
     #[test]
     fn snapshot_holds_the_gp() {

@@ -71,6 +71,15 @@ pub enum MsgError {
         /// The value found.
         value: u32,
     },
+    /// A field holds a value of a defined kind but out of its range (a barrier parameter
+    /// that is not finite).
+    #[error("{field}: {reason}")]
+    InvalidValue {
+        /// The field's name.
+        field: &'static str,
+        /// What the value must be.
+        reason: &'static str,
+    },
     /// A service or node name is not acceptable to iceoryx2 (too long, bad characters, empty).
     #[error("invalid name {name:?}: {reason}")]
     InvalidName {

@@ -3,6 +3,8 @@
 //! (licence in `assets/DejaVuSans.LICENSE`) is bundled so a plot renders the same on a
 //! machine without system fonts.
 
+#![warn(missing_docs)]
+
 use plotters::style::{FontStyle, RGBColor};
 use std::sync::Once;
 

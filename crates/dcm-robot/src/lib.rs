@@ -8,6 +8,8 @@
 //! * [`RobotNode`]: the protocol logic (decode, checks, watchdog, telemetry) without sockets.
 //! * [`run`]: the UDP loop around a node, used by the `dcm-robot` binary and the tests.
 
+#![warn(missing_docs)]
+
 mod backend;
 pub mod iw;
 #[cfg(feature = "libkhepera")]

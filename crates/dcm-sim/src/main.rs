@@ -2,10 +2,10 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use dcm_sim::run::{RunMethod, build_env, run, truth_of};
+use dcm_sim::run::{DEFAULT_PUBLISH_HZ, RunMethod, build_env, run_with, truth_of};
 use dcm_sim::{csv, plot, sweep};
 use dcm_world::World;
-use dcm_world::scenario::Scenario;
+use dcm_world::scenario::{Scenario, ScenarioExt};
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -17,6 +17,10 @@ struct Cli {
     /// World folder in the DCM-RSSI format (default: the shipped dataset).
     #[arg(long, global = true)]
     world: Option<PathBuf>,
+    /// Model snapshots per simulated second for the deployed planner (the site's
+    /// `ingest.publish_hz`).
+    #[arg(long, global = true, default_value_t = DEFAULT_PUBLISH_HZ)]
+    publish_hz: f64,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -142,7 +146,7 @@ fn main() -> Result<()> {
             let mut runs = vec![];
             for m in methods {
                 let t0 = std::time::Instant::now();
-                let r = run(&env, &s, m)?;
+                let r = run_with(&env, &s, m, cli.publish_hz)?;
                 let sm = r.summary();
                 println!(
                     "{:<10} steps={} D_min={:.3} min lambda2 smooth={:.3} nearest={:.3} disconnected steps smooth={} nearest={} first loss={:?} perturbation={:.4} false-certified steps={} goal dist {:.2}->{:.2} m qp solved/recovered/stopped={:?} gp max={} ({:.1}s)",
@@ -219,7 +223,14 @@ fn main() -> Result<()> {
                 };
                 let e = wenv.as_ref().unwrap_or(&env);
                 t.extend(sweep::sweep(
-                    &name, e, &s, &sizes, trials, &methods, threads,
+                    &name,
+                    e,
+                    &s,
+                    &sizes,
+                    trials,
+                    &methods,
+                    threads,
+                    cli.publish_hz,
                 )?);
             }
             let rows = sweep::aggregate(&t, s.control.r_s);

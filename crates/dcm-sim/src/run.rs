@@ -4,7 +4,7 @@
 //! against the TRUE strong-connectivity graph under both truths.
 
 use dcm_core::Vec2;
-use dcm_core::data::IngestCounts;
+use dcm_core::data::{DataRuleExt, IngestCounts};
 use dcm_core::gp::OnlineGp;
 use dcm_core::gp_view::PackedGpBuf;
 use dcm_core::graph::algebraic_connectivity;
@@ -60,11 +60,20 @@ impl RunMethod {
         }
     }
 
-    /// A label such as `dcm`, `dcm-exact`, `oracle` or `mccst-0.7`.
+    /// MCCST with the largest safe disc of the scenario, found by [`largest_safe_disc`]
+    /// (range 0 stands for "search").
+    pub const MCCST_SAFE: RunMethod = RunMethod {
+        method: Method::Mccst,
+        range: 0.0,
+        planner: Planner::Deployed,
+    };
+
+    /// A label such as `dcm`, `dcm-exact`, `oracle`, `mccst-0.7` or `mccst-safe`.
     pub fn label(&self) -> String {
         match (self.method, self.planner) {
             (Method::Dcm, Planner::Deployed) => "dcm".into(),
             (Method::Dcm, Planner::Exact) => "dcm-exact".into(),
+            (Method::Mccst, _) if self.range == 0.0 => "mccst-safe".into(),
             (Method::Mccst, _) => format!("mccst-{}", self.range),
             (Method::Oracle, _) => "oracle".into(),
         }
@@ -76,6 +85,7 @@ impl RunMethod {
             "dcm" => Some(Self::DCM),
             "dcm-exact" => Some(Self::DCM_EXACT),
             "oracle" => Some(Self::ORACLE),
+            "mccst-safe" => Some(Self::MCCST_SAFE),
             _ => {
                 let r: f64 = label.strip_prefix("mccst-")?.parse().ok()?;
                 (r.is_finite() && r > 0.0).then(|| Self::mccst(r))
@@ -170,6 +180,9 @@ pub struct RunResult {
     pub gp_last: Option<OnlineGp>,
     /// Final positions.
     pub final_x: Vec<Vec2>,
+    /// The disc radius of a [`RunMethod::MCCST_SAFE`] run that kept the true graph (None:
+    /// no disc did, or another method).
+    pub safe_range: Option<f64>,
 }
 
 /// Summary metrics of a run (the sweep's table).
@@ -209,6 +222,8 @@ pub struct Summary {
     pub step_time_median: f64,
     /// Largest step time (s).
     pub step_time_max: f64,
+    /// The safe disc radius of an `mccst-safe` run (NaN: none, or another method).
+    pub safe_range: f64,
 }
 
 impl RunResult {
@@ -254,6 +269,7 @@ impl RunResult {
             times.push(t.links + t.tree + t.qp + rec.t_gp);
         }
         s.never_certified = !r.is_empty() && s.uncertified_steps == r.len();
+        s.safe_range = self.safe_range.unwrap_or(f64::NAN);
         times.sort_by(f64::total_cmp);
         s.step_time_median = times.get(times.len() / 2).copied().unwrap_or(0.0);
         s.step_time_max = times.last().copied().unwrap_or(0.0);
@@ -469,7 +485,47 @@ pub fn run_with(
         gp_first,
         gp_last: learner.map(|m| m.gp),
         final_x: x,
+        safe_range: None,
     })
+}
+
+/// The disc radii [`largest_safe_disc`] tries, largest first (m).
+pub const DISC_SEARCH: [f64; 11] = [1.2, 1.1, 1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2];
+
+/// Runs `method` on `scenario`; MCCST with range 0 ([`RunMethod::MCCST_SAFE`]) is the
+/// largest safe disc of [`largest_safe_disc`], else the smallest disc tried.
+pub fn run_method(
+    env: &Env,
+    scenario: &Scenario,
+    method: RunMethod,
+    publish_hz: f64,
+) -> anyhow::Result<RunResult> {
+    if method.method == Method::Mccst && method.range == 0.0 {
+        return largest_safe_disc(env, scenario).map(|(_, r)| r);
+    }
+    run_with(env, scenario, method, publish_hz)
+}
+
+/// The restated comparison of the paper's MCCST (issue "progress where it is safe"): the
+/// largest R_c of [`DISC_SEARCH`] whose run keeps the true graph (smooth truth) connected at
+/// every step, with that run; `None` and the smallest disc's run where no disc does.
+pub fn largest_safe_disc(
+    env: &Env,
+    scenario: &Scenario,
+) -> anyhow::Result<(Option<f64>, RunResult)> {
+    let mut last = None;
+    for r in DISC_SEARCH {
+        let mut run = run_with(env, scenario, RunMethod::mccst(r), DEFAULT_PUBLISH_HZ)?;
+        let safe = run.summary().disconnected_steps_smooth == 0;
+        run.method = RunMethod::MCCST_SAFE;
+        run.safe_range = safe.then_some(r);
+        if safe {
+            return Ok((Some(r), run));
+        }
+        last = Some(run);
+    }
+    let run = last.ok_or_else(|| anyhow::anyhow!("no disc radius to search"))?;
+    Ok((None, run))
 }
 
 /// Builds the environment of a world folder.

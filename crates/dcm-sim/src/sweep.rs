@@ -1,9 +1,9 @@
 //! The team-size sweep (Sec. IV-B, Fig. qua): seeded random strongly connected teams with
 //! random task places, every method on the same teams, summarised per team size.
 
-use crate::run::{Env, RunMethod, Summary, run};
+use crate::run::{Env, RunMethod, Summary, run_method};
 use anyhow::{Context, Result};
-use dcm_world::scenario::{Scenario, random_team};
+use dcm_world::scenario::{Scenario, ScenarioExt, random_team};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::sync::Mutex;
@@ -57,6 +57,9 @@ pub struct SweepRow {
     pub never_certified: usize,
     /// Steps per trial whose tree had an uncertified link (the hold's steps): mean.
     pub uncertified_steps: f64,
+    /// `mccst-safe`: mean of the largest safe disc radius over the trials that have one, and
+    /// the number of trials that have none.
+    pub safe_range: Option<(f64, usize)>,
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -82,6 +85,7 @@ pub fn aggregate(trials: &[Trial], r_s: f64) -> Vec<SweepRow> {
                 .collect();
             let col =
                 |f: fn(&Summary) -> f64| -> Vec<f64> { ts.iter().map(|t| f(&t.summary)).collect() };
+            let is_safe_disc = method == "mccst-safe";
             SweepRow {
                 world,
                 method,
@@ -111,6 +115,13 @@ pub fn aggregate(trials: &[Trial], r_s: f64) -> Vec<SweepRow> {
                 stopped_steps: ts.iter().map(|t| t.summary.outcomes[2]).sum(),
                 never_certified: ts.iter().filter(|t| t.summary.never_certified).count(),
                 uncertified_steps: mean_std(&col(|s| s.uncertified_steps as f64)).0,
+                safe_range: is_safe_disc.then(|| {
+                    let found: Vec<f64> = col(|s| s.safe_range)
+                        .into_iter()
+                        .filter(|r| r.is_finite())
+                        .collect();
+                    (mean_std(&found).0, ts.len() - found.len())
+                }),
             }
         })
         .collect()
@@ -127,6 +138,7 @@ pub fn sweep(
     trials: usize,
     methods: &[RunMethod],
     threads: usize,
+    publish_hz: f64,
 ) -> Result<Vec<Trial>> {
     // Teams are drawn up front, sequentially, so the result does not depend on threads.
     let mut jobs = vec![];
@@ -169,7 +181,7 @@ pub fn sweep(
                         Err(_) => None,
                     };
                     let Some((n, t, m, s)) = job else { break };
-                    match run(env, &s, m) {
+                    match run_method(env, &s, m, publish_hz) {
                         Ok(r) => {
                             let summary = r.summary();
                             if let Ok(mut res) = results.lock() {
@@ -218,13 +230,27 @@ pub fn sweep(
 /// The sweep's Markdown table.
 pub fn markdown(rows: &[SweepRow]) -> String {
     let mut s = String::from(
-        "| world | method | N | trials | D_min (m) | min lambda_2 smooth | lost (smooth) | lost (nearest) | perturbation | progress | uncertified steps / trial | recovery steps | stop steps | never certified |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| world | method | N | trials | D_min (m) | min lambda_2 smooth | lost (smooth) | lost (nearest) | perturbation | progress | progress / oracle's | uncertified steps / trial | recovery steps | stop steps | never certified |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
+        let method = match r.safe_range {
+            Some((mean, none)) if none < r.trials => {
+                format!("{} (R_c {mean:.2} m; none in {none})", r.method)
+            }
+            Some(_) => format!("{} (no safe disc)", r.method),
+            None => r.method.clone(),
+        };
+        let ratio = rows
+            .iter()
+            .find(|o| o.world == r.world && o.n == r.n && o.method == "oracle")
+            .filter(|o| o.progress > 0.0)
+            .map_or("-".to_string(), |o| {
+                format!("{:.2}", r.progress / o.progress)
+            });
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {:.3} ± {:.3} | {:.3} ± {:.3} | {}/{} | {}/{} | {:.4} ± {:.4} | {:.0}% | {:.0} | {} | {} | {}/{} |\n",
+            "| {} | {} | {} | {} | {:.3} ± {:.3} | {:.3} ± {:.3} | {}/{} | {}/{} | {:.4} ± {:.4} | {:.0}% | {} | {:.0} | {} | {} | {}/{} |\n",
             r.world,
-            r.method,
+            method,
             r.n,
             r.trials,
             r.d_min.0,
@@ -238,6 +264,7 @@ pub fn markdown(rows: &[SweepRow]) -> String {
             r.perturbation.0,
             r.perturbation.1,
             100.0 * r.progress,
+            ratio,
             r.uncertified_steps,
             r.recovered_steps,
             r.stopped_steps,

@@ -17,7 +17,7 @@ use dcm_controller::model::ModelSlot;
 use dcm_controller::readings::ReadingTable;
 use dcm_controller::{ControllerSetup, Tick, TickInput, TickOutput};
 use dcm_core::Vec2;
-use dcm_core::data::IngestCounts;
+use dcm_core::data::{DataRuleExt, IngestCounts};
 use dcm_core::gp::OnlineGp;
 use dcm_core::gp_view::PackedGpBuf;
 use dcm_core::policy::{ModelInput, PolicyInput, Snapshot};

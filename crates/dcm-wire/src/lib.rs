@@ -10,6 +10,8 @@
 //!
 //! No I/O happens here.
 
+#![warn(missing_docs)]
+
 mod bytes;
 mod codec;
 mod counters;

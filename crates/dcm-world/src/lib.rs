@@ -4,6 +4,8 @@
 //!
 //! All positions are [`dcm_core::Vec2`] in metres, in the frame of the dataset files.
 
+#![warn(missing_docs)]
+
 mod candidates;
 pub mod dataset;
 pub mod error;

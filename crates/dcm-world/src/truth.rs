@@ -8,8 +8,8 @@ mod smooth;
 use std::sync::Arc;
 
 use dcm_core::Vec2;
-use serde::{Deserialize, Serialize};
 
+pub use dcm_params::TruthKind;
 pub use lookup::NearestLookup;
 pub use nearest::NearestTruth;
 pub use reading::{DEFAULT_READING_K, ReadingModel};
@@ -41,16 +41,6 @@ impl<T: RssiField + ?Sized> RssiField for &T {
     fn rssi(&self, tx: Vec2, rx: Vec2) -> f64 {
         (**self).rssi(tx, rx)
     }
-}
-
-/// Which ground truth to simulate with (configuration names `nearest` and `smooth`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum TruthKind {
-    /// [`NearestTruth`], the paper's projection onto the nearest dataset points.
-    Nearest,
-    /// [`SmoothTruth`] with [`SmoothConfig::default`].
-    Smooth,
 }
 
 /// Builds the chosen field (the smooth one with default parameters).

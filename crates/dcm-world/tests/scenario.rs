@@ -2,7 +2,7 @@
 //! an obstacle, colliding starts, a start that is not strongly connected and an unknown key
 //! are each rejected with an error naming the key.
 
-use dcm_world::scenario::{Scenario, strongly_connected};
+use dcm_world::scenario::{Scenario, ScenarioExt, strongly_connected};
 use dcm_world::{SmoothConfig, SmoothTruth, World, default_world_dir};
 use std::path::PathBuf;
 

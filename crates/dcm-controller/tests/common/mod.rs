@@ -12,9 +12,7 @@ use dcm_core::policy::{MccstParams, MethodSpec, Planner, TaskParams};
 use dcm_core::prior::PriorMean;
 use dcm_core::step::ControlParams;
 use dcm_core::unicycle::{DriveParams, Pose};
-use dcm_msgs::{
-    BarrierKind, Header, MAX_GP_POINTS, ModelSnapshot, RobotState, RssiSample, robot_flags,
-};
+use dcm_msgs::{Header, MAX_GP_POINTS, ModelSnapshot, RobotState, RssiSample, robot_flags};
 
 pub const EPS: f64 = -25.0;
 pub const FORM: BarrierForm = BarrierForm::Lcb {
@@ -152,9 +150,10 @@ pub fn fill_snapshot(m: &mut ModelSnapshot, gp: &mut OnlineGp) {
     m.sigma_f = gp.params().sigma_f;
     m.length = gp.params().length;
     m.eps = EPS;
-    m.set_barrier_kind(BarrierKind::Lcb);
-    m.barrier_beta = 1.0;
-    m.barrier_margin = 2.0;
+    m.set_barrier(BarrierForm::Lcb {
+        beta: 1.0,
+        margin: 2.0,
+    });
     m.samples_total = gp.len() as u64;
     for (i, x) in gp.inputs().iter().enumerate() {
         let row = &packed[i * (i + 1) / 2..i * (i + 1) / 2 + i + 1];

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use dcm_config::Site;
+use dcm_core::data::DataRuleExt;
 use dcm_core::gp::{GpInput, OnlineGp};
 use dcm_core::gp_view::PackedGp;
 use dcm_core::{Vec2, gp::Posterior};

@@ -2,6 +2,7 @@
 
 use core::mem::MaybeUninit;
 
+use dcm_params::BarrierForm;
 use iceoryx2::prelude::*;
 
 use super::{Header, MAX_GP_POINTS, checked_count, sealed, zero_prefix};
@@ -208,6 +209,37 @@ impl ModelSnapshot {
     /// Sets the barrier kind.
     pub fn set_barrier_kind(&mut self, kind: BarrierKind) {
         self.barrier_kind = kind as u32;
+    }
+
+    /// Writes a barrier form: its kind and, for the lower confidence bound, beta and the
+    /// margin (both 0 for the paper's form). [`ModelSnapshot::barrier`] reads it back.
+    pub fn set_barrier(&mut self, form: BarrierForm) {
+        let (kind, beta, margin) = match form {
+            BarrierForm::Paper => (BarrierKind::Paper, 0.0, 0.0),
+            BarrierForm::Lcb { beta, margin } => (BarrierKind::Lcb, beta, margin),
+        };
+        self.set_barrier_kind(kind);
+        self.barrier_beta = beta;
+        self.barrier_margin = margin;
+    }
+
+    /// The barrier form the snapshot asks for: the paper's h = mu - sigma^2, or the lower
+    /// confidence bound h = mu - beta sigma - margin, its parameters checked by
+    /// [`BarrierForm::validate`] ([`MsgError::InvalidValue`] if they fail,
+    /// [`MsgError::UnknownValue`] for an unknown kind).
+    pub fn barrier(&self) -> Result<BarrierForm, MsgError> {
+        let form = match self.barrier_kind()? {
+            BarrierKind::Paper => BarrierForm::Paper,
+            BarrierKind::Lcb => BarrierForm::Lcb {
+                beta: self.barrier_beta,
+                margin: self.barrier_margin,
+            },
+        };
+        form.validate().map_err(|reason| MsgError::InvalidValue {
+            field: "ModelSnapshot.barrier_beta/barrier_margin",
+            reason,
+        })?;
+        Ok(form)
     }
 
     /// The `q` active inputs.
@@ -559,5 +591,31 @@ mod tests {
         );
         m.set_barrier_kind(BarrierKind::Lcb);
         assert_eq!(m.validate(), Ok(()));
+    }
+
+    #[test]
+    fn barrier_form_round_trips_and_bad_parameters_are_refused() {
+        let mut m = ModelSnapshot::boxed();
+        for form in [
+            BarrierForm::Paper,
+            BarrierForm::Lcb {
+                beta: 1.5,
+                margin: -0.5,
+            },
+        ] {
+            m.set_barrier(form);
+            assert_eq!(m.barrier(), Ok(form));
+        }
+        m.set_barrier(BarrierForm::Paper);
+        assert_eq!((m.barrier_beta, m.barrier_margin), (0.0, 0.0));
+        for (beta, margin) in [(f64::INFINITY, 1.0), (-1.0, 1.0), (1.0, f64::NAN)] {
+            m.set_barrier(BarrierForm::Lcb { beta, margin });
+            assert!(
+                matches!(m.barrier(), Err(MsgError::InvalidValue { .. })),
+                "{beta} {margin}"
+            );
+        }
+        m.barrier_kind = 9;
+        assert!(matches!(m.barrier(), Err(MsgError::UnknownValue { .. })));
     }
 }

@@ -20,10 +20,6 @@ pub const READING_MAX_AGE_MS: u64 = 1000;
 /// same `CLOCK_MONOTONIC`, so only bad data is that far ahead.
 pub const READING_FUTURE_TOLERANCE_MS: u64 = 100;
 
-/// Largest number of link queries evaluated in one batch on the GP snapshot; the scratch is
-/// `MAX_GP_POINTS * chunk` values (1 MB at the cap).
-pub const MAX_LINK_CHUNK: usize = 64;
-
 /// The loop's clocks, all in nanoseconds of `CLOCK_MONOTONIC` unless named otherwise.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Timing {
@@ -225,8 +221,7 @@ impl ControllerSetup {
 
     /// Link queries of one step, n (n - 1), and the batch size used on the snapshot.
     pub fn link_chunk(&self) -> usize {
-        let n = self.n();
-        (n * n.saturating_sub(1)).clamp(1, MAX_LINK_CHUNK)
+        dcm_core::policy::link_batch(self.n())
     }
 
     /// One line describing the setup (for `--check-config` and the start-up log).

@@ -27,6 +27,17 @@ use crate::step::{StepPlanner, StepReport, goal_seeking};
 
 pub use dcm_params::{MccstParams, Method, MethodSpec, Planner, TaskParams};
 
+/// Largest number of link queries evaluated in one blocked solve of the evaluation layout;
+/// its scratch is `max_gp_points * batch` values (1 MB at the snapshot's cap).
+pub const MAX_LINK_CHUNK: usize = 64;
+
+/// The batch size of the evaluation layout for a team of `n`: every directed link of one
+/// step, n (n - 1), at most [`MAX_LINK_CHUNK`]. The controller and the simulator size their
+/// policy with it.
+pub fn link_batch(n: usize) -> usize {
+    (n * n.saturating_sub(1)).clamp(1, MAX_LINK_CHUNK)
+}
+
 /// A published model snapshot, borrowed: what the ingest process writes and the policy
 /// evaluates (copied once per new snapshot into the evaluation layout).
 #[derive(Debug, Clone, Copy)]

@@ -9,7 +9,9 @@ use dcm_core::gp::OnlineGp;
 use dcm_core::gp_view::PackedGpBuf;
 use dcm_core::graph::algebraic_connectivity;
 use dcm_core::link::{GpLinkModel, LinkModel};
-use dcm_core::policy::{Method, MethodSpec, ModelInput, Planner, Policy, PolicyInput, Snapshot};
+use dcm_core::policy::{
+    Method, MethodSpec, ModelInput, Planner, Policy, PolicyInput, Snapshot, link_batch,
+};
 use dcm_core::qp::QpOutcome;
 use dcm_core::step::StepReport;
 use dcm_world::scenario::{Scenario, strong_adjacency};
@@ -279,10 +281,6 @@ impl RunResult {
     }
 }
 
-/// Largest number of link queries per blocked solve of the evaluation layout (the
-/// controller's `MAX_LINK_CHUNK`).
-pub const MAX_LINK_CHUNK: usize = 64;
-
 /// The policy the simulator runs for `scenario` with `method`: the controller's step with
 /// the scenario's parameters, and a QP time limit of at least 1 s (offline runs are
 /// lockstep: a wall-clock limit would make results depend on the machine's load; the
@@ -292,8 +290,7 @@ pub fn sim_policy(env: &Env, scenario: &Scenario, method: RunMethod) -> Policy {
     let mut spec = method.spec(scenario);
     spec.control.qp.time_limit = spec.control.qp.time_limit.max(1.0);
     let obstacles = env.map.obstacle_spheres(scenario.obstacles.spacing);
-    let batch = (n * n.saturating_sub(1)).clamp(1, MAX_LINK_CHUNK);
-    Policy::new(spec, n, obstacles, batch)
+    Policy::new(spec, n, obstacles, link_batch(n))
 }
 
 /// Runs `scenario` with `method` for `scenario.steps` steps; DCM's deployed planner gets

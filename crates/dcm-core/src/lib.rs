@@ -15,6 +15,7 @@
 //! - [`step`]: the planner of one control step (weights, tree, rows, QP);
 //! - [`policy`]: the method's whole step (warm-up, task, candidate rule, link model,
 //!   planner), shared by the controller and the simulator;
+//! - [`trail`]: the team's certified trail, walked back when the tree loses its certificate;
 //! - [`unicycle`]: single integrator -> Khepera IV wheel speeds.
 
 #![warn(missing_docs)]
@@ -31,6 +32,7 @@ pub mod policy;
 pub mod prior;
 pub mod qp;
 pub mod step;
+pub mod trail;
 pub mod unicycle;
 
 pub use dcm_params::Vec2;

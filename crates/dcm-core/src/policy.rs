@@ -168,6 +168,10 @@ impl Policy {
         let dense = DenseGpLinkModel::new(spec.barrier, points, batch)
             .with_prior(spec.prior, spec.eps)
             .with_evaluation(spec.evaluation);
+        let mut planner = StepPlanner::new(n);
+        if spec.control.retrace {
+            planner.reserve_trail(spec.control.retrace_capacity);
+        }
         Self {
             gain: spec.task.gain,
             disc: DiscLinkModel {
@@ -176,7 +180,7 @@ impl Policy {
             spec,
             n,
             obstacles,
-            planner: StepPlanner::new(n),
+            planner,
             dense,
             loaded: None,
             measured: vec![false; n * n],

@@ -11,6 +11,7 @@ use crate::cbf::{CbfRow, collision_row, connectivity_row, link_margin, obstacle_
 use crate::graph::{Edge, UnionFind, minimum_spanning_tree};
 use crate::link::{LinkEval, LinkModel, LinkQuery};
 use crate::qp::{QpOutcome, solve};
+use crate::trail::Trail;
 use std::time::Instant;
 
 pub use dcm_params::ControlParams;
@@ -57,6 +58,13 @@ pub struct StepReport {
     pub rounds: usize,
     /// The task was held this step (`ControlParams::hold_task_while_uncertified`).
     pub task_held: bool,
+    /// The team walked back its certified trail this step (`ControlParams::retrace`).
+    pub retracing: bool,
+    /// Configurations on the certified trail after this step.
+    pub trail_len: usize,
+    /// The team contracted toward its centroid this step: its tree has never been
+    /// certified (`ControlParams::start_contract_gain`).
+    pub contracting: bool,
     /// Stage timings.
     pub times: StageTimes,
 }
@@ -99,6 +107,10 @@ pub struct StepPlanner {
     /// Pair keys ranked this step, and their ranking.
     rank_keys: Vec<usize>,
     rank_e: Vec<LinkEval>,
+    /// The certified trail (`ControlParams::retrace`).
+    trail: Trail,
+    /// The tree has been certified at some step.
+    certified_once: bool,
 }
 
 impl StepPlanner {
@@ -127,7 +139,21 @@ impl StepPlanner {
             rank_cursor: 0,
             rank_keys: Vec::with_capacity(m),
             rank_e: Vec::with_capacity(2 * m),
+            trail: Trail::new(n, 1),
+            certified_once: false,
         }
+    }
+
+    /// Sizes the certified trail to `capacity` configurations (allocates; call before the
+    /// first step) and empties it.
+    pub fn reserve_trail(&mut self, capacity: usize) {
+        self.trail = Trail::new(self.n, capacity);
+        self.certified_once = false;
+    }
+
+    /// The certified trail.
+    pub fn trail(&self) -> &Trail {
+        &self.trail
     }
 
     /// Forgets every carried ranking (the next step ranks every candidate): call when the
@@ -342,7 +368,44 @@ impl StepPlanner {
             }
         }
         report.task_held = p.hold_task_while_uncertified && min_h < 0.0;
-        let nominal = if report.task_held {
+        report.retracing = false;
+        let mut rows_used = self.rows.len();
+        let mut walking = false;
+        report.contracting = false;
+        if p.retrace && p.hold_task_while_uncertified {
+            let certified = !report.task_held && report.spanning;
+            if certified || self.trail.is_empty() {
+                // A certified configuration (or the start, where the team measured before
+                // it moved): the trail's newest end.
+                self.trail.record(x, p.retrace_spacing);
+                self.certified_once |= certified;
+            }
+            if report.task_held && !self.certified_once && p.start_contract_gain > 0.0 {
+                // Never certified: contract toward the centroid (every distance shrinks), with
+                // the safety rows only; the configurations passed go on the trail.
+                contract(x, p.start_contract_gain, p.alpha, &mut self.held);
+                self.trail.record(x, p.retrace_spacing);
+                report.contracting = true;
+                rows_used = counts[0] + counts[1];
+                walking = true;
+            } else if report.task_held && (self.certified_once || p.retrace_hold_start) {
+                // Walk the trail back, with the safety rows only: the trail is the
+                // restoration (see `crate::trail`).
+                report.retracing = self.trail.retrace(
+                    x,
+                    p.retrace_spacing,
+                    p.alpha,
+                    p.retrace_gain,
+                    &mut self.held,
+                );
+                rows_used = counts[0] + counts[1];
+                walking = true;
+            }
+        }
+        report.trail_len = self.trail.len();
+        let nominal = if walking {
+            &self.held[..]
+        } else if report.task_held {
             // Scaled down linearly over the band below h = 0 (no band: held at once).
             let scale = if p.hold_band > 0.0 {
                 (1.0 + min_h / p.hold_band).clamp(0.0, 1.0)
@@ -364,7 +427,7 @@ impl StepPlanner {
         } else {
             u_ref
         };
-        let (outcome, slack) = solve(nominal, &self.rows, p.alpha, &p.qp, u);
+        let (outcome, slack) = solve(nominal, &self.rows[..rows_used], p.alpha, &p.qp, u);
         let t3 = Instant::now();
         report.outcome = Some(outcome);
         report.slack = slack;
@@ -489,6 +552,26 @@ impl StepPlanner {
 /// False when the row of h = ||d||^2 - r^2 holds for every admissible control:
 /// 2 ||d|| v_max <= gamma (||d||^2 - r^2), with `reach = 2 v_max / gamma` (v_max = alpha for
 /// obstacles, 2 alpha for a pair). Dropping such rows changes nothing.
+/// The start's contraction (`ControlParams::start_contract_gain`): u_i = k (c - x_i) toward
+/// the team's centroid c, scaled down together so that no robot exceeds `alpha`. Scaling a
+/// configuration about its centroid shrinks every pairwise distance by the same factor, so
+/// every link gets shorter at once (the disc model's restoration for all links, MCCST's
+/// assumption that RSSI falls with distance), the collision and obstacle rows stop it at R_s
+/// and R_obs.
+pub fn contract(x: &[Vec2], k: f64, alpha: f64, u: &mut [Vec2]) {
+    let n = x.len().max(1) as f64;
+    let c = x.iter().fold(Vec2::zeros(), |a, b| a + b) / n;
+    let mut fastest = 0.0_f64;
+    for (ui, xi) in u.iter_mut().zip(x) {
+        *ui = (c - xi) * k;
+        fastest = fastest.max(ui.norm());
+    }
+    if fastest > alpha {
+        let s = alpha / fastest;
+        u.iter_mut().for_each(|ui| *ui *= s);
+    }
+}
+
 fn can_bind(d: Vec2, r: f64, reach: f64) -> bool {
     let dn = d.norm();
     dn * dn - r * r < reach * dn
@@ -886,6 +969,127 @@ mod tests {
             &mut rep,
         );
         assert!(planner.held.iter().all(|h| *h == Vec2::zeros()));
+    }
+
+    /// Two robots with a disc link of 1 m, the task pulling robot 1 away; at step 60 the
+    /// disc shrinks to 0.7 m. While the link is
+    /// certified the planner follows the task and records the trail; once it is not, the
+    /// planner walks the trail back (robot 1 toward where it came from, not along the disc's
+    /// gradient, which here points straight at robot 0 from a position off the path) with the
+    /// safety rows only, until the link is certified again. Oracle: the recorded path itself.
+    #[test]
+    fn an_uncertified_tree_walks_back_its_certified_trail() {
+        let p = ControlParams {
+            hold_task_while_uncertified: true,
+            retrace: true,
+            fallback_range: 0.0,
+            candidate_range: 0.0,
+            ..ControlParams::default()
+        };
+        let n = 2;
+        let mut measured = vec![false; n * n];
+        measured[1] = true;
+        measured[2] = true;
+        let mut planner = StepPlanner::new(n);
+        planner.reserve_trail(256);
+        let mut model = DiscLinkModel { range: 1.0 };
+        let mut rep = StepReport::default();
+        let mut u = [Vec2::zeros(); 2];
+        let dt = 0.05;
+        // The task: robot 1 moves up and right (a path not along the line to robot 0).
+        let u_ref = [Vec2::zeros(), Vec2::new(0.12, 0.16)];
+        let mut x = [Vec2::new(0.0, 0.0), Vec2::new(0.5, 0.0)];
+        let mut path: Vec<[Vec2; 2]> = vec![];
+        let mut first_uncertified = None;
+        // The first walk back is checked point by point (later ones chatter at the disc's
+        // edge, where the sampled-data CBF leaves h a hair below 0).
+        let mut recertified = false;
+        for k in 0..200 {
+            if k == 60 {
+                // The model learns the link is shorter than it thought: the tree loses its
+                // certificate where the team stands.
+                model.range = 0.7;
+            }
+            planner.step(&mut model, &x, &u_ref, &measured, &[], &p, &mut u, &mut rep);
+            if !rep.task_held {
+                // A certified configuration (the trail keeps a subset of these).
+                path.push(x);
+                recertified |= first_uncertified.is_some();
+            }
+            if rep.task_held {
+                first_uncertified.get_or_insert(k);
+                assert!(rep.retracing, "step {k}: walking back");
+                // Only the collision row (none bind at this distance): no connectivity row.
+                assert_eq!(rep.rows[2], 2, "the rows are built (reported) ...");
+                // ... but the control is the trail's: the team stays within the trail's
+                // spacing of its recorded path (both robots), going back along it.
+                let next = [x[0] + u[0] * dt, x[1] + u[1] * dt];
+                let gap =
+                    |c: &[Vec2; 2], q: &[Vec2; 2]| (c[0] - q[0]).norm().max((c[1] - q[1]).norm());
+                let nearest = |q: &[Vec2; 2]| {
+                    (0..path.len())
+                        .min_by(|&a, &b| gap(&path[a], q).total_cmp(&gap(&path[b], q)))
+                        .unwrap_or(0)
+                };
+                let (from, to) = (nearest(&x), nearest(&next));
+                let off = gap(&path[to], &next);
+                assert!(
+                    off <= p.retrace_spacing + 1e-9,
+                    "step {k}: off the path by {off}"
+                );
+                if !recertified {
+                    assert!(to <= from, "step {k}: back along the path ({from} -> {to})");
+                }
+            }
+            for i in 0..n {
+                x[i] += u[i] * dt;
+            }
+        }
+        let k0 = first_uncertified.expect("the shorter disc is not certified");
+        assert_eq!(k0, 60);
+        // The team ends on its path, never farther out than the disc allows by more than
+        // one step's travel.
+        let d = (x[1] - x[0]).norm();
+        assert!(d <= 0.7 + p.alpha * dt + 1e-9, "distance {d}");
+        let on_path = path
+            .iter()
+            .map(|q| (q[1] - x[1]).norm().max((q[0] - x[0]).norm()))
+            .fold(f64::INFINITY, f64::min);
+        assert!(on_path < 0.02, "{on_path}");
+        assert!(planner.trail().len() > 1);
+        assert!(recertified, "the walk back restores the certificate");
+    }
+
+    proptest::proptest! {
+        /// The start's contraction shrinks every pairwise distance (to first order, and by
+        /// the same factor: d/dt |x_i - x_j| = -s |x_i - x_j| with one s for all pairs) and
+        /// no robot exceeds alpha. Oracle: the distances after a small explicit step.
+        #[test]
+        fn contraction_shrinks_every_distance_by_one_factor(
+            pts in proptest::collection::vec((-5.0f64..5.0, -5.0f64..5.0), 2..12),
+            k in 0.05f64..3.0,
+        ) {
+            let x: Vec<Vec2> = pts.iter().map(|&(a, b)| Vec2::new(a, b)).collect();
+            let mut u = vec![Vec2::zeros(); x.len()];
+            let alpha = 0.2;
+            contract(&x, k, alpha, &mut u);
+            proptest::prop_assert!(u.iter().all(|v| v.norm() <= alpha + 1e-12));
+            let dt = 1e-4;
+            let mut rate = None;
+            for i in 0..x.len() {
+                for j in 0..i {
+                    let d0 = (x[i] - x[j]).norm();
+                    if d0 < 1e-6 {
+                        continue;
+                    }
+                    let d1 = ((x[i] + u[i] * dt) - (x[j] + u[j] * dt)).norm();
+                    let r = (d0 - d1) / (d0 * dt);
+                    proptest::prop_assert!(r > 0.0, "pair {i}-{j} grows");
+                    let r0 = *rate.get_or_insert(r);
+                    proptest::prop_assert!((r - r0).abs() <= 1e-6 * r0.max(1.0), "{r} vs {r0}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -57,6 +57,29 @@ pub struct ControlParams {
     /// values; its links are evaluated by `dcm_core::link::LinkModel::eval` every step. 0: every candidate
     /// every step.
     pub ranking_budget: usize,
+    /// With the hold on, a team whose tree is not certified goes back the way it came instead
+    /// of restoring the link on the model's gradient: it walks its certified trail (the joint
+    /// configurations at which every tree link was certified, newest first, see
+    /// `dcm_core::trail`) with only the collision and obstacle rows, until the tree is
+    /// certified again; with nothing left to walk back it stands still. The truth is a
+    /// function of the positions, so revisiting configurations where the true graph was
+    /// connected keeps it connected, where the model's gradient is least trustworthy.
+    pub retrace: bool,
+    /// With `retrace`, a team whose tree has never been certified contracts toward its
+    /// centroid at this gain (1/s; every distance shrinks, capped at `alpha`) with the safety
+    /// rows only, until its tree is certified; 0 leaves it to `retrace_hold_start`.
+    pub start_contract_gain: f64,
+    /// With `retrace`, a team whose tree has never been certified (its trail holds only the
+    /// start) stands still (true) or restores on the model as without `retrace` (false).
+    pub retrace_hold_start: bool,
+    /// Distance (m) between recorded configurations of the trail (the largest move of any
+    /// robot), and how close the retrace comes to each.
+    pub retrace_spacing: f64,
+    /// Configurations the trail keeps (a ring; at the spacing, this many centimetres of path).
+    pub retrace_capacity: usize,
+    /// Largest gain (1/s) of the retrace's approach to the next configuration: 1/dt reaches
+    /// it in one step.
+    pub retrace_gain: f64,
 }
 
 impl ControlParams {
@@ -86,6 +109,12 @@ impl Default for ControlParams {
             hold_band: 0.0,
             hold_local: false,
             ranking_budget: 128,
+            retrace: false,
+            start_contract_gain: 0.0,
+            retrace_hold_start: true,
+            retrace_spacing: 0.01,
+            retrace_capacity: 8192,
+            retrace_gain: 20.0,
         }
     }
 }

@@ -44,7 +44,7 @@ pub fn encode(packet: &Packet, buf: &mut [u8]) -> Result<usize, EncodeError> {
     Ok(total)
 }
 
-fn validate(message: &Message) -> Result<(), EncodeError> {
+pub(crate) fn validate(message: &Message) -> Result<(), EncodeError> {
     if let Message::Telemetry(t) = message {
         if t.peers.len() > MAX_PEERS {
             return Err(EncodeError::TooManyPeers {
@@ -76,7 +76,7 @@ fn write_header(w: &mut Writer<'_>, h: &Header, kind: Kind, payload_len: u16) ->
     w.u16(payload_len)
 }
 
-fn write_payload(w: &mut Writer<'_>, message: &Message) -> Option<()> {
+pub(crate) fn write_payload(w: &mut Writer<'_>, message: &Message) -> Option<()> {
     match message {
         Message::Command(c) => {
             w.i16(c.left)?;
@@ -183,7 +183,7 @@ pub fn decode(buf: &[u8]) -> Result<Packet, DecodeError> {
     Ok(Packet { header, message })
 }
 
-fn decode_payload(kind: Kind, payload: &[u8]) -> Result<Message, DecodeError> {
+pub(crate) fn decode_payload(kind: Kind, payload: &[u8]) -> Result<Message, DecodeError> {
     let bad_len = DecodeError::BadPayloadLength {
         kind,
         len: payload.len(),

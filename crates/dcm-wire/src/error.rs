@@ -3,7 +3,8 @@
 use crate::message::Kind;
 
 /// Why a datagram was rejected. Checks run in the order of the variants below, except that
-/// the payload checks (last five) only run once magic, version, length and CRC are good.
+/// the payload checks (last five) only run once magic, version, length and CRC (v1) or tag
+/// (v2) are good.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum DecodeError {
     /// The datagram is longer than [`crate::MAX_PACKET`], or its header declares a payload longer
@@ -27,7 +28,8 @@ pub enum DecodeError {
         /// The two bytes found.
         got: [u8; 2],
     },
-    /// The version byte is not [`crate::VERSION`].
+    /// The version byte is not the one this receiver speaks ([`crate::VERSION`] for v1,
+    /// [`crate::VERSION_V2`] for v2).
     #[error("unsupported protocol version {got}")]
     WrongVersion {
         /// The version byte found.
@@ -48,6 +50,17 @@ pub enum DecodeError {
         computed: u32,
         /// CRC carried by the packet.
         received: u32,
+    },
+    /// v2: the authentication tag does not match header + payload under the link key (forged,
+    /// corrupted, or sent with another robot's key).
+    #[error("bad authentication tag")]
+    BadTag,
+    /// v2: the direction byte is not the one this receiver takes (a reflected packet) or not
+    /// defined. Checked after the tag.
+    #[error("wrong direction byte {got}")]
+    BadDirection {
+        /// The direction byte found.
+        got: u8,
     },
     /// The kind byte is not defined in this version.
     #[error("unknown message kind {got}")]
@@ -100,7 +113,8 @@ pub enum EncodeError {
         /// The field's name.
         field: &'static str,
     },
-    /// A field holds a value reserved on the wire (battery `Some(65535)`).
+    /// A field holds a value reserved on the wire (battery `Some(65535)`), or does not fit its
+    /// v2 field (header flags above 0xFF).
     #[error("reserved value in field {field}")]
     ReservedValue {
         /// The field's name.

@@ -4,8 +4,27 @@
 /// The two magic bytes that start every packet: ASCII `"DK"` (0x44 0x4B).
 pub const MAGIC: [u8; 2] = *b"DK";
 
-/// The protocol version this crate speaks. A packet with any other version is rejected.
+/// The version byte of protocol v1 (CRC-protected, unauthenticated): spoken only when a link is
+/// explicitly configured insecure ([`crate::Security::Insecure`]).
 pub const VERSION: u8 = 1;
+
+/// The version byte of protocol v2 (authenticated frames, `docs/PROTOCOL.md`).
+pub const VERSION_V2: u8 = 2;
+
+/// Size of the v2 header in bytes (magic through payload length).
+pub const V2_HEADER_LEN: usize = 26;
+
+/// Size of the v2 authentication tag: HMAC-SHA-256 truncated to its first 16 bytes.
+pub const TAG_LEN: usize = 16;
+
+/// Bytes a v2 packet carries besides its payload: header plus tag.
+pub const V2_OVERHEAD: usize = V2_HEADER_LEN + TAG_LEN;
+
+/// Largest payload length a v2 header may declare, in bytes.
+pub const V2_MAX_PAYLOAD: usize = MAX_PACKET - V2_OVERHEAD;
+
+/// Length of a link key in bytes (256 bits).
+pub const KEY_LEN: usize = 32;
 
 /// Size of the fixed header in bytes (magic through payload length).
 pub const HEADER_LEN: usize = 22;
@@ -52,6 +71,30 @@ pub mod offset {
     pub const TIMESTAMP: usize = 12;
     /// Payload length in bytes, u16.
     pub const PAYLOAD_LEN: usize = 20;
+}
+
+/// Byte offsets of the v2 header fields from the start of the packet.
+pub mod offset_v2 {
+    /// Magic, 2 bytes.
+    pub const MAGIC: usize = 0;
+    /// Protocol version (2), u8.
+    pub const VERSION: usize = 2;
+    /// Message kind, u8.
+    pub const KIND: usize = 3;
+    /// Robot id, u16.
+    pub const ROBOT_ID: usize = 4;
+    /// Direction, u8: 0 base -> robot, 1 robot -> base.
+    pub const DIRECTION: usize = 6;
+    /// Header flags, u8.
+    pub const FLAGS: usize = 7;
+    /// Sender session (boot counter), u32.
+    pub const SESSION: usize = 8;
+    /// Sequence number within the session, u32.
+    pub const SEQ: usize = 12;
+    /// Sender timestamp in microseconds, u64.
+    pub const TIMESTAMP: usize = 16;
+    /// Payload length in bytes, u16.
+    pub const PAYLOAD_LEN: usize = 24;
 }
 
 /// Payload length of a Command.

@@ -125,6 +125,10 @@ pub struct SiteConfig {
     pub world: PathBuf,
     /// Where ingest keeps its append-only sample log.
     pub state_dir: PathBuf,
+    /// The robots' link keys (`robot-<id>.key`, mode 0600; see `dcm-keys`), relative to the
+    /// site file; default `<state_dir>/keys`.
+    #[serde(default)]
+    pub key_dir: Option<PathBuf>,
     /// Prefix of every iceoryx2 service name (two stacks on one host need different ones).
     #[serde(default = "default_prefix")]
     pub ipc_prefix: String,
@@ -179,6 +183,9 @@ impl Site {
             if p.is_relative() {
                 *p = base.join(&*p);
             }
+        }
+        if let Some(p) = config.key_dir.as_mut().filter(|p| p.is_relative()) {
+            *p = base.join(&*p);
         }
         let scenario =
             Scenario::load(&config.scenario).map_err(|source| FileError::Referenced {

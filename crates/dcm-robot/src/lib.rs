@@ -26,7 +26,7 @@ pub use backend::{BackendError, Odometry, RobotBackend, SharedBackend};
 pub use khepera::KheperaBackend;
 pub use node::{NodeConfig, NodeStats, RobotNode};
 pub use odometry::EncoderOdometry;
-pub use runner::{RunConfig, RunError, run};
+pub use runner::{RunConfig, RunError, run, run_node};
 pub use saturate::saturate;
 pub use sim::{Pose, RssiSource, SimBackend, SimConfig};
 pub use watchdog::{CommandWatchdog, WatchdogAction};

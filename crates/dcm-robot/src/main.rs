@@ -2,13 +2,15 @@
 //! motors (simulated or libkhepera), stops them when commands stop, reports Telemetry.
 
 use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, ValueEnum};
-use dcm_robot::{RobotBackend, RunConfig, SimBackend, SimConfig, iw::PeerMap, run};
+use dcm_robot::{RobotBackend, RobotNode, RunConfig, SimBackend, SimConfig, iw::PeerMap, run_node};
+use dcm_wire::LinkKey;
 use tracing_subscriber::EnvFilter;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -59,6 +61,38 @@ struct Args {
     /// How often to run `iw ... station dump` (ms; khepera backend).
     #[arg(long, default_value_t = 200)]
     rssi_refresh_ms: u64,
+    /// This robot's link key (protocol v2): one line of 64 hex digits, mode 0600, owned by the
+    /// running user (`dcm-keys generate`).
+    #[arg(
+        long,
+        required_unless_present = "insecure",
+        conflicts_with = "insecure"
+    )]
+    key_file: Option<PathBuf>,
+    /// Where the session (boot) counter is kept; default `<key file>.session`.
+    #[arg(long, requires = "key_file")]
+    session_file: Option<PathBuf>,
+    /// Speak the unauthenticated protocol v1: anyone on the network can drive the robot.
+    /// Only for a lab bench.
+    #[arg(long)]
+    insecure: bool,
+}
+
+/// The node's link: the key and this run's session, or None for `--insecure`.
+fn link(args: &Args) -> Result<Option<(LinkKey, u32)>> {
+    let Some(key_file) = &args.key_file else {
+        tracing::warn!("--insecure: protocol v1, no authentication; anyone can drive this robot");
+        return Ok(None);
+    };
+    let key = dcm_keys::load_key(key_file)
+        .with_context(|| format!("loading the link key {}", key_file.display()))?;
+    let session_file = args
+        .session_file
+        .clone()
+        .unwrap_or_else(|| key_file.with_extension("session"));
+    let session = dcm_keys::next_session(&session_file)
+        .with_context(|| format!("session counter {}", session_file.display()))?;
+    Ok(Some((key, session)))
 }
 
 fn period(hz: f64, what: &str) -> Result<Duration> {
@@ -105,6 +139,7 @@ fn main() -> Result<()> {
             .with_context(|| format!("cannot install handler for signal {sig}"))?;
     }
 
+    let link = link(&args)?;
     let socket =
         UdpSocket::bind(args.bind).with_context(|| format!("cannot bind {}", args.bind))?;
     tracing::info!(
@@ -113,6 +148,8 @@ fn main() -> Result<()> {
         base = %args.base,
         backend = ?args.backend,
         timeout_ms = args.timeout_ms,
+        protocol = if link.is_some() { 2 } else { 1 },
+        session = link.as_ref().map(|l| l.1),
         "dcm-robot starting"
     );
 
@@ -122,9 +159,9 @@ fn main() -> Result<()> {
                 max_wheel: args.max_wheel,
                 ..SimConfig::default()
             });
-            serve(&cfg, &socket, sim, &shutdown)
+            serve(&cfg, &socket, sim, link, &shutdown)
         }
-        Backend::Khepera => khepera(&cfg, &socket, &args, peers, &shutdown),
+        Backend::Khepera => khepera(&cfg, &socket, &args, peers, link, &shutdown),
     }
 }
 
@@ -132,9 +169,14 @@ fn serve<B: RobotBackend>(
     cfg: &RunConfig,
     socket: &UdpSocket,
     backend: B,
+    link: Option<(LinkKey, u32)>,
     shutdown: &AtomicBool,
 ) -> Result<()> {
-    let (_backend, stats) = run(cfg, socket, backend, shutdown)?;
+    let node = match link {
+        Some((key, session)) => RobotNode::authenticated(cfg.node, backend, key, session),
+        None => RobotNode::new(cfg.node, backend),
+    };
+    let (_backend, stats) = run_node(cfg, socket, node, shutdown)?;
     tracing::info!(
         accepted = stats.rx.accepted,
         rejected = stats.rx.rejected(),
@@ -150,6 +192,7 @@ fn khepera(
     socket: &UdpSocket,
     args: &Args,
     peers: PeerMap,
+    link: Option<(LinkKey, u32)>,
     shutdown: &AtomicBool,
 ) -> Result<()> {
     let backend = dcm_robot::KheperaBackend::open(
@@ -157,11 +200,18 @@ fn khepera(
         peers,
         Duration::from_millis(args.rssi_refresh_ms),
     )?;
-    serve(cfg, socket, backend, shutdown)
+    serve(cfg, socket, backend, link, shutdown)
 }
 
 #[cfg(not(feature = "libkhepera"))]
-fn khepera(_: &RunConfig, _: &UdpSocket, args: &Args, _: PeerMap, _: &AtomicBool) -> Result<()> {
+fn khepera(
+    _: &RunConfig,
+    _: &UdpSocket,
+    args: &Args,
+    _: PeerMap,
+    _: Option<(LinkKey, u32)>,
+    _: &AtomicBool,
+) -> Result<()> {
     let _ = (&args.iface, args.rssi_refresh_ms);
     bail!("this dcm-robot was built without the `libkhepera` feature; use --backend sim")
 }

@@ -1,11 +1,17 @@
 //! The robot's protocol logic without sockets: checks each datagram, drives the backend, runs
 //! the watchdog, and builds Telemetry and Heartbeat packets. Time is injected.
+//!
+//! A node built with [`RobotNode::authenticated`] speaks protocol v2: every datagram must carry
+//! a valid tag under the robot's key before any of it is looked at, and the base's packets are
+//! ordered by `(session, sequence)` in a [`ReplayWindow`] that only authenticated packets move
+//! (no time-out resynchronisation). [`RobotNode::new`] speaks the insecure v1 (bench only).
 
 use std::time::Duration;
 
 use dcm_wire::{
-    BROADCAST_ID, Command, Header, Heartbeat, MAX_PACKET, MAX_PEERS, Message, NodeState, Packet,
-    PeerRssi, RxCounters, SeqTracker, SeqVerdict, Telemetry, decode, encode,
+    BROADCAST_ID, Command, Direction, Header, Heartbeat, LinkKey, MAX_PACKET, MAX_PEERS, Message,
+    NodeState, Packet, PeerRssi, ReplayVerdict, ReplayWindow, RxCounters, Security, SeqTracker,
+    SeqVerdict, Telemetry, TxCounter,
 };
 
 use dcm_robot_model::{KheperaIv, RobotModel};
@@ -27,9 +33,10 @@ pub struct NodeConfig {
     pub telemetry_period: Duration,
     /// Heartbeat period (default 200 ms = 5 Hz).
     pub heartbeat_period: Duration,
-    /// Forget the base's sequence stream after this long without an accepted packet (1 s).
+    /// v1 only: forget the base's sequence stream after this long without an accepted packet
+    /// (1 s). v2 has no time-out resynchronisation (a higher session resynchronises).
     pub resync_after: Duration,
-    /// First sequence number this robot sends.
+    /// First sequence number this robot sends (v1; a v2 node starts every session at 0).
     pub initial_seq: u32,
 }
 
@@ -80,9 +87,11 @@ pub struct RobotNode<B> {
     cfg: NodeConfig,
     backend: B,
     watchdog: CommandWatchdog,
+    security: Security,
     rx_seq: SeqTracker,
+    window: ReplayWindow,
     last_accept: Option<Duration>,
-    tx_seq: u32,
+    tx: TxCounter,
     state: NodeState,
     base_state: Option<NodeState>,
     echo_ts: u64,
@@ -108,15 +117,34 @@ fn next_slot(prev: Duration, period: Duration, now: Duration) -> Duration {
 }
 
 impl<B: RobotBackend> RobotNode<B> {
-    /// A node in state Idle; the first Telemetry and Heartbeat go out at the first tick.
+    /// An **insecure** node speaking protocol v1 (no authentication: anyone on the network can
+    /// drive it). For a bench and for tests; robots use [`RobotNode::authenticated`]. In state
+    /// Idle; the first Telemetry and Heartbeat go out at the first tick.
     pub fn new(cfg: NodeConfig, backend: B) -> Self {
+        Self::with_security(cfg, backend, Security::Insecure, 0)
+    }
+
+    /// A node speaking protocol v2 under this robot's `key`, sending in session `session` (its
+    /// boot counter, higher than in every earlier run: [`dcm_wire::TxCounter`]).
+    pub fn authenticated(cfg: NodeConfig, backend: B, key: LinkKey, session: u32) -> Self {
+        Self::with_security(cfg, backend, Security::Authenticated(key), session)
+    }
+
+    fn with_security(cfg: NodeConfig, backend: B, security: Security, session: u32) -> Self {
+        let first_seq = if security.is_authenticated() {
+            0
+        } else {
+            cfg.initial_seq
+        };
         Self {
             cfg,
             backend,
             watchdog: CommandWatchdog::new(cfg.timeout),
+            security,
             rx_seq: SeqTracker::new(),
+            window: ReplayWindow::new(),
             last_accept: None,
-            tx_seq: cfg.initial_seq,
+            tx: TxCounter::new(session, first_seq),
             state: NodeState::Idle,
             base_state: None,
             echo_ts: 0,
@@ -131,6 +159,16 @@ impl<B: RobotBackend> RobotNode<B> {
     /// The configuration.
     pub fn config(&self) -> &NodeConfig {
         &self.cfg
+    }
+
+    /// `true` when the node speaks the authenticated protocol v2.
+    pub fn is_authenticated(&self) -> bool {
+        self.security.is_authenticated()
+    }
+
+    /// v2: the newest accepted `(session, sequence)` of the base's stream.
+    pub fn replay_window(&self) -> &ReplayWindow {
+        &self.window
     }
 
     /// Counters so far.
@@ -181,18 +219,21 @@ impl<B: RobotBackend> RobotNode<B> {
     /// Handles one received datagram at `now`. Returns the kind acted upon, or `None` if the
     /// datagram was dropped (and counted).
     pub fn on_datagram(&mut self, now: Duration, bytes: &[u8]) -> Option<dcm_wire::Kind> {
-        let packet = match decode(bytes) {
-            Ok(p) => p,
+        let frame = match self.security.open(bytes, Direction::ToRobot) {
+            Ok(f) => f,
             Err(e) => {
                 self.stats.rx.record_decode_error(&e);
                 tracing::debug!(error = %e, len = bytes.len(), "dropped datagram");
                 return None;
             }
         };
+        let packet = frame.packet;
         let header = packet.header;
         let kind = packet.message.kind();
         let broadcast = header.robot_id == BROADCAST_ID;
-        let broadcast_ok = matches!(packet.message, Message::Stop(_) | Message::Heartbeat(_));
+        // v2 has no broadcast: every packet is for one robot, under that robot's key.
+        let broadcast_ok = frame.session.is_none()
+            && matches!(packet.message, Message::Stop(_) | Message::Heartbeat(_));
         if header.robot_id != self.cfg.robot_id && !(broadcast && broadcast_ok) {
             self.stats.rx.wrong_robot += 1;
             return None;
@@ -200,6 +241,9 @@ impl<B: RobotBackend> RobotNode<B> {
         if let Message::Telemetry(_) = packet.message {
             self.stats.rx.unexpected_kind += 1;
             return None;
+        }
+        if let Some(session) = frame.session {
+            return self.on_authenticated(now, session, &header, packet.message);
         }
         if self
             .last_accept
@@ -219,10 +263,7 @@ impl<B: RobotBackend> RobotNode<B> {
                 self.stats.rx.lost += u64::from(lost);
                 self.accepted_at(now, &header);
             }
-            self.stats.stops_commanded += 1;
-            self.advance(now);
-            self.watchdog.on_stop();
-            self.stop_motors(NodeState::Stopped);
+            self.honour_stop(now);
             return Some(kind);
         }
         self.stats.rx.record_seq(verdict);
@@ -230,12 +271,56 @@ impl<B: RobotBackend> RobotNode<B> {
             return None;
         }
         self.accepted_at(now, &header);
-        match packet.message {
+        self.act(now, packet.message);
+        Some(kind)
+    }
+
+    /// v2, after the tag verified: the replay window, then the message. Only here does the
+    /// window move.
+    fn on_authenticated(
+        &mut self,
+        now: Duration,
+        session: u32,
+        header: &Header,
+        message: Message,
+    ) -> Option<dcm_wire::Kind> {
+        let kind = message.kind();
+        let verdict = self.window.classify(session, header.seq);
+        if let Message::Stop(_) = message {
+            // An authenticated Stop is honoured even if old; it moves the window only if newer.
+            self.stats.rx.accepted += 1;
+            if let ReplayVerdict::Accepted { lost, new_session } = verdict {
+                self.window.accept(session, header.seq);
+                self.stats.rx.lost += u64::from(lost);
+                self.stats.rx.new_sessions += u64::from(new_session);
+                self.accepted_at(now, header);
+            }
+            self.honour_stop(now);
+            return Some(kind);
+        }
+        self.stats.rx.record_replay(verdict);
+        if !verdict.is_accepted() {
+            return None;
+        }
+        self.window.accept(session, header.seq);
+        self.accepted_at(now, header);
+        self.act(now, message);
+        Some(kind)
+    }
+
+    fn honour_stop(&mut self, now: Duration) {
+        self.stats.stops_commanded += 1;
+        self.advance(now);
+        self.watchdog.on_stop();
+        self.stop_motors(NodeState::Stopped);
+    }
+
+    fn act(&mut self, now: Duration, message: Message) {
+        match message {
             Message::Command(cmd) => self.apply_command(now, &cmd),
             Message::Heartbeat(hb) => self.base_state = Some(hb.state),
             Message::Telemetry(_) | Message::Stop(_) => {}
         }
-        Some(kind)
     }
 
     fn accepted_at(&mut self, now: Duration, header: &Header) {
@@ -388,7 +473,7 @@ impl<B: RobotBackend> RobotNode<B> {
         Header {
             robot_id: self.cfg.robot_id,
             flags: 0,
-            seq: self.tx_seq,
+            seq: self.tx.peek().1,
             timestamp_us: micros(now),
         }
     }
@@ -397,7 +482,11 @@ impl<B: RobotBackend> RobotNode<B> {
     /// socket.
     fn transmit(&mut self, packet: &Packet, send: &mut SendFn<'_>) -> bool {
         let mut buf = [0u8; MAX_PACKET];
-        let n = match encode(packet, &mut buf) {
+        let session = self.tx.peek().0;
+        let n = match self
+            .security
+            .seal(packet, Direction::ToBase, session, &mut buf)
+        {
             Ok(n) => n,
             Err(e) => {
                 self.stats.encode_errors += 1;
@@ -405,7 +494,7 @@ impl<B: RobotBackend> RobotNode<B> {
                 return false;
             }
         };
-        self.tx_seq = self.tx_seq.wrapping_add(1);
+        self.tx.advance();
         match send(buf.get(..n).unwrap_or(&[])) {
             Ok(()) => true,
             Err(e) => {

@@ -46,16 +46,27 @@ pub enum RunError {
     Socket(#[from] std::io::Error),
 }
 
-/// Runs the robot client on `socket` until `shutdown` becomes true, then stops the motors,
-/// sends a final Heartbeat (ShuttingDown) and returns the backend and the counters.
+/// Runs an **insecure** (protocol v1) robot client on `socket` until `shutdown` becomes true;
+/// see [`run_node`]. For a bench and tests: robots run an authenticated node
+/// ([`RobotNode::authenticated`]) with [`run_node`].
 pub fn run<B: RobotBackend>(
     cfg: &RunConfig,
     socket: &UdpSocket,
     backend: B,
     shutdown: &AtomicBool,
 ) -> Result<(B, NodeStats), RunError> {
+    run_node(cfg, socket, RobotNode::new(cfg.node, backend), shutdown)
+}
+
+/// Runs `node` on `socket` until `shutdown` becomes true, then stops the motors, sends a final
+/// Heartbeat (ShuttingDown) and returns the backend and the counters.
+pub fn run_node<B: RobotBackend>(
+    cfg: &RunConfig,
+    socket: &UdpSocket,
+    mut node: RobotNode<B>,
+    shutdown: &AtomicBool,
+) -> Result<(B, NodeStats), RunError> {
     let start = Instant::now();
-    let mut node = RobotNode::new(cfg.node, backend);
     let result = serve(cfg, socket, &mut node, shutdown, start);
     let base = cfg.base;
     let mut send = |bytes: &[u8]| socket.send_to(bytes, base).map(|_| ());

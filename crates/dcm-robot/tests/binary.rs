@@ -57,6 +57,7 @@ fn binary_drives_stops_and_exits_cleanly_on_sigterm() {
             "127.0.0.1:0",
             "--backend",
             "sim",
+            "--insecure",
             "--timeout-ms",
             "250",
         ])

@@ -72,9 +72,13 @@ pub struct FleetConfig {
     pub record_every: u32,
     /// Stop after this much simulated time; `None` = until the stop flag.
     pub duration: Option<Duration>,
-    /// First sequence number of every robot's packets; `None` = derived from the wall clock
-    /// and the robot id (differs between runs, PROTOCOL.md section 4).
+    /// First sequence number of every robot's packets (v1 only); `None` = derived from the wall
+    /// clock and the robot id (differs between runs, PROTOCOL.md appendix A).
     pub initial_seq: Option<u32>,
+    /// Protocol v2: the folder of the robots' link keys (`robot-<i>.key`, mode 0600, see
+    /// `dcm-keys`); the robots' session counter is kept there too (`fleet.session`). `None` =
+    /// the insecure protocol v1 (a bench; the `dcm-fleet` binary asks for `--insecure`).
+    pub key_dir: Option<PathBuf>,
 }
 
 impl FleetConfig {
@@ -103,6 +107,7 @@ impl FleetConfig {
             record_every: 1,
             duration: None,
             initial_seq: None,
+            key_dir: None,
         }
     }
 

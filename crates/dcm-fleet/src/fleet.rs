@@ -117,7 +117,19 @@ impl Fleet {
             world: Arc::clone(&world),
             kind: cfg.truth,
         };
-        let team = Team::new(&starts, params, Some((model, cfg.seed)));
+        let mut team = Team::new(&starts, params, Some((model, cfg.seed)));
+        if let Some(dir) = &cfg.key_dir {
+            let key_err = |e: dcm_keys::KeyError| FleetError::config("key-dir", e.to_string());
+            let ids: Vec<u16> = (0..n)
+                .map(|i| u16::try_from(i).unwrap_or(u16::MAX - 1))
+                .collect();
+            let keys = dcm_keys::load_dir(dir, &ids).map_err(key_err)?;
+            let session = dcm_keys::next_session(&dir.join("fleet.session")).map_err(key_err)?;
+            team.authenticate(keys, session);
+            tracing::info!(robots = n, session, dir = %dir.display(), "protocol v2: authenticated frames");
+        } else {
+            tracing::warn!("protocol v1 (insecure): the robots take unauthenticated commands");
+        }
         let sockets = bind_robots(cfg.bind_ip, cfg.base_port, n)?;
         let addrs = sockets
             .iter()

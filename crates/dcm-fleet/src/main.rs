@@ -94,6 +94,17 @@ struct Args {
     /// Stop after this many simulated seconds (default: run until SIGINT/SIGTERM).
     #[arg(long)]
     duration_s: Option<f64>,
+    /// The robots' link keys (protocol v2): `robot-<i>.key` for every robot, mode 0600
+    /// (`dcm-keys generate`).
+    #[arg(
+        long,
+        required_unless_present = "insecure",
+        conflicts_with = "insecure"
+    )]
+    key_dir: Option<PathBuf>,
+    /// Speak the unauthenticated protocol v1 (a bench only): anyone can drive the robots.
+    #[arg(long)]
+    insecure: bool,
 }
 
 fn config(args: Args) -> Result<FleetConfig> {
@@ -124,6 +135,7 @@ fn config(args: Args) -> Result<FleetConfig> {
     cfg.seed = args.seed;
     cfg.record = args.record;
     cfg.record_every = args.record_every;
+    cfg.key_dir = args.key_dir;
     cfg.duration = match args.duration_s {
         None => None,
         Some(s) if (0.0..1e9).contains(&s) => Some(Duration::from_secs_f64(s)),

@@ -17,6 +17,7 @@ use std::time::Duration;
 
 use dcm_core::Vec2;
 use dcm_robot::{NodeConfig, NodeStats, Pose, RobotBackend, RobotNode, SimBackend, SimConfig};
+use dcm_wire::LinkKey;
 use dcm_wire::{Kind, NodeState};
 
 use crate::rssi::{PeerBoard, RssiModel, rssi_source};
@@ -143,6 +144,23 @@ impl Team {
             ticks: 0,
             now: Duration::ZERO,
         }
+    }
+
+    /// Switches every robot to protocol v2: robot i under `keys[i]`, sending in `session`.
+    /// Robots without a key (fewer keys than robots) keep v1; the caller checks the count.
+    pub fn authenticate(&mut self, keys: Vec<LinkKey>, session: u32) {
+        let nodes = std::mem::take(&mut self.nodes);
+        let mut keys = keys.into_iter();
+        self.nodes = nodes
+            .into_iter()
+            .map(|node| match keys.next() {
+                Some(key) => {
+                    let cfg = *node.config();
+                    RobotNode::authenticated(cfg, node.into_backend(), key, session)
+                }
+                None => node,
+            })
+            .collect();
     }
 
     /// Number of robots.

@@ -25,7 +25,13 @@ impl Drop for Guard {
 
 fn spawn(base: SocketAddr, dir: &std::path::Path, extra: &[&str]) -> Guard {
     let child = Command::new(env!("CARGO_BIN_EXE_dcm-fleet"))
-        .args(["--base", &base.to_string(), "--base-port", "0"])
+        .args([
+            "--base",
+            &base.to_string(),
+            "--base-port",
+            "0",
+            "--insecure",
+        ])
         .args(["--record", dir.to_str().expect("utf-8 path")])
         .args(extra)
         .env("RUST_LOG", "warn")

@@ -84,14 +84,15 @@ impl<P: PoseSource> Bridge<P> {
         settings
             .check()
             .map_err(|(key, reason)| BridgeError::Invalid { key, reason })?;
+        let n = settings.robots.len();
+        let (table, out) = link_for(&settings)?;
         let link = UdpLink::bind(settings.listen)?;
         let ipc = IpcPorts::open(&settings.ipc_prefix)?;
-        let n = settings.robots.len();
         let now = monotonic_ns();
         Ok(Self {
-            table: RobotTable::new(&settings.robots),
+            table,
             gate: CommandGate::new(settings.command_timeout_ms, settings.command_validity_ms),
-            out: Outbound::new(n),
+            out,
             rssi: RssiBatcher::new(),
             counters: BridgeCounters::default(),
             base_state: vec![NodeState::Stopped; n],
@@ -452,6 +453,31 @@ impl<P: PoseSource> core::fmt::Debug for Bridge<P> {
             .field("counters", &self.counters)
             .finish_non_exhaustive()
     }
+}
+
+/// The robot table and the packet builder for the settings' protocol: v2 under the keys in
+/// `key_dir` (each robot's file must be mode 0600 and ours) in a fresh session, or, with
+/// `insecure`, v1.
+fn link_for(settings: &BridgeSettings) -> Result<(RobotTable, Outbound), BridgeError> {
+    let n = settings.robots.len();
+    if settings.insecure {
+        warn!("protocol v1 (--insecure): robot packets are not authenticated");
+        return Ok((RobotTable::new(&settings.robots), Outbound::new(n)));
+    }
+    let Some(dir) = &settings.key_dir else {
+        return Err(BridgeError::Invalid {
+            key: "key_dir",
+            reason: "no key folder: give the site a key_dir (or run --insecure on a bench)".into(),
+        });
+    };
+    let ids: Vec<u16> = settings.robots.iter().map(|r| r.id).collect();
+    let keys = dcm_keys::load_dir(dir, &ids)?;
+    let session = dcm_keys::next_session(&dir.join("bridge.session"))?;
+    info!(robots = n, session, dir = %dir.display(), "protocol v2: authenticated frames");
+    Ok((
+        RobotTable::authenticated(&settings.robots, keys.clone()),
+        Outbound::authenticated(keys, session),
+    ))
 }
 
 /// Logs when the gate switches between forwarding and stopping (or changes its stop cause).

@@ -30,6 +30,10 @@ pub enum BridgeError {
         /// The cause.
         source: std::io::Error,
     },
+    /// A robot's link key is missing, malformed, or not private to the running user (mode
+    /// 0600). Generate them with `dcm-keys generate --site <site>`.
+    #[error("link keys: {0} (generate them with `dcm-keys generate --site <site file>`)")]
+    Keys(#[from] dcm_keys::KeyError),
     /// An iceoryx2 node, service or port could not be created.
     #[error("IPC: {0}")]
     Ipc(#[from] MsgError),

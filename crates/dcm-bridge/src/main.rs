@@ -17,11 +17,16 @@ struct Args {
     /// Load and validate the site file, print a one-line summary, exit.
     #[arg(long)]
     check_config: bool,
+    /// Speak the unauthenticated protocol v1 (a bench only): anyone on the network can drive
+    /// the robots. Without it the robots' keys are required (`dcm-keys generate`).
+    #[arg(long)]
+    insecure: bool,
 }
 
 fn run(args: &Args) -> Result<()> {
-    let settings = BridgeSettings::load(&args.site)
+    let mut settings = BridgeSettings::load(&args.site)
         .with_context(|| format!("loading the site file {}", args.site.display()))?;
+    settings.insecure = args.insecure;
     if args.check_config {
         println!("dcm-bridge: config OK: {}", settings.summary());
         return Ok(());

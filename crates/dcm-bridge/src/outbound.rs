@@ -1,36 +1,50 @@
 //! Packets to the robots: one sequence counter per robot, shared by every kind sent to it
-//! (PROTOCOL.md section 4), starting at a random value so a restarted bridge is unlikely to look
-//! "old" to a robot. Encodes into an internal buffer; no allocation.
+//! (PROTOCOL.md section 4). Protocol v2 ([`Outbound::authenticated`]): every packet tagged
+//! under the robot's key, in the bridge's session (boot counter), sequences from 0. The insecure
+//! v1 ([`Outbound::new`]): CRC only, sequences from a random value so a restarted bridge is
+//! unlikely to look "old" to a robot. Encodes into an internal buffer; no allocation.
 
 use dcm_wire::{
-    Command, EncodeError, Header, Heartbeat, MAX_PACKET, Message, NodeState, Packet, Stop,
-    StopReason, encode,
+    Command, Direction, EncodeError, Header, Heartbeat, LinkKey, MAX_PACKET, Message, NodeState,
+    Packet, Security, Stop, StopReason, TxCounter,
 };
 
 /// Builds the bridge's packets.
 #[derive(Debug, Clone)]
 pub struct Outbound {
-    seqs: Vec<u32>,
+    tx: Vec<TxCounter>,
+    security: Vec<Security>,
     buf: [u8; MAX_PACKET],
 }
 
 impl Outbound {
-    /// Counters for `robots` robots (by index), each starting at a random value.
+    /// **Insecure** (protocol v1) counters for `robots` robots (by index), each starting at a
+    /// random value.
     pub fn new(robots: usize) -> Self {
         Self::with_start((0..robots).map(|_| rand::random::<u32>()).collect())
     }
 
-    /// Counters with given start values (tests).
+    /// Protocol v2: robot `i`'s packets tagged under `keys[i]`, in `session`.
+    pub fn authenticated(keys: Vec<LinkKey>, session: u32) -> Self {
+        Self {
+            tx: keys.iter().map(|_| TxCounter::new(session, 0)).collect(),
+            security: keys.into_iter().map(Security::Authenticated).collect(),
+            buf: [0; MAX_PACKET],
+        }
+    }
+
+    /// Insecure (v1) counters with given start values (tests).
     pub fn with_start(seqs: Vec<u32>) -> Self {
         Self {
-            seqs,
+            security: seqs.iter().map(|_| Security::Insecure).collect(),
+            tx: seqs.into_iter().map(|s| TxCounter::new(0, s)).collect(),
             buf: [0; MAX_PACKET],
         }
     }
 
     /// The sequence number the next packet to robot `index` carries.
     pub fn next_seq(&self, index: usize) -> Option<u32> {
-        self.seqs.get(index).copied()
+        self.tx.get(index).map(|t| t.peek().1)
     }
 
     /// A Command for robot `id` (at `index`).
@@ -87,20 +101,21 @@ impl Outbound {
         message: Message,
     ) -> Result<&[u8], EncodeError> {
         let needed = MAX_PACKET;
-        let Some(seq) = self.seqs.get_mut(index) else {
+        let (Some(tx), Some(security)) = (self.tx.get_mut(index), self.security.get(index)) else {
             return Err(EncodeError::BufferTooSmall { needed, got: 0 });
         };
+        let (session, seq) = tx.peek();
         let packet = Packet::new(
             Header {
                 robot_id: id,
                 flags: 0,
-                seq: *seq,
+                seq,
                 timestamp_us: now_us,
             },
             message,
         );
-        let n = encode(&packet, &mut self.buf)?;
-        *seq = seq.wrapping_add(1);
+        let n = security.seal(&packet, Direction::ToRobot, session, &mut self.buf)?;
+        tx.advance();
         self.buf
             .get(..n)
             .ok_or(EncodeError::BufferTooSmall { needed: n, got: 0 })
@@ -149,5 +164,20 @@ mod tests {
         assert_eq!(o.next_seq(0), Some(1));
         assert_eq!(o.next_seq(1), Some(11));
         assert!(o.stop(2, 2, 0, StopReason::Safety).is_err());
+    }
+
+    #[test]
+    fn authenticated_packets_carry_the_session_and_each_robots_key() {
+        let keys = [LinkKey::from_bytes(&[1; 32]), LinkKey::from_bytes(&[2; 32])];
+        let mut o = Outbound::authenticated(keys.to_vec(), 44);
+        let b = o.command(1, 1, 5, 10, 10, 100).unwrap().to_vec();
+        let (p, dir, session) = dcm_wire::decode_v2(&b, &keys[1]).unwrap();
+        assert_eq!((p.header.seq, dir, session), (0, Direction::ToRobot, 44));
+        assert_eq!(
+            dcm_wire::decode_v2(&b, &keys[0]),
+            Err(dcm_wire::DecodeError::BadTag)
+        );
+        assert_eq!(o.next_seq(1), Some(1));
+        assert_eq!(o.next_seq(0), Some(0));
     }
 }

@@ -1,7 +1,19 @@
 //! The robot table: which datagrams come from which robot, and what the bridge knows about each
 //! robot (last Telemetry, wheel speeds, heartbeat state, round trip). Pure: time is injected.
 //!
-//! A datagram is accepted only if, in this order: its source address is one of the site's
+//! **Protocol v2** ([`RobotTable::authenticated`]): the robot's identity is the key that
+//! authenticates the datagram. In this order: the structural checks (length, magic, version),
+//! the header's robot id must be a site robot (else *wrong robot*), the tag must verify under
+//! that robot's key (else *bad tag*; nothing else about the datagram is believed), the direction
+//! must be robot -> base, the payload must decode, the kind must be Telemetry or Heartbeat, the
+//! source address must be that robot's `robots[i].addr` (a secondary filter, else *foreign
+//! source*), and `(session, sequence)` must be newer than the robot's newest accepted packet
+//! ([`ReplayWindow`]; else *duplicate* / *old* / *old session*). Only an authenticated packet
+//! moves the window, and there is no time-out resynchronisation: a rebooted robot comes back
+//! with a higher session.
+//!
+//! **Protocol v1** ([`RobotTable::new`], insecure): a datagram is accepted only if, in this
+//! order: its source address is one of the site's
 //! `robots[i].addr` (else *foreign source*), it decodes (else the decoder's reason), its header
 //! robot id is the id configured for that address (else *wrong robot*), it is a Telemetry or a
 //! Heartbeat (else *unexpected kind*), and its sequence number is newer than the robot's last
@@ -14,8 +26,8 @@ use std::net::SocketAddr;
 
 use dcm_config::RobotEntry;
 use dcm_wire::{
-    DecodeError, Heartbeat, Kind, Message, NodeState, RxCounters, SeqTable, SeqVerdict, Telemetry,
-    decode,
+    DecodeError, Direction, Header, Heartbeat, Kind, LinkKey, Message, NodeState, ReplayVerdict,
+    ReplayWindow, RxCounters, Security, SeqTable, SeqVerdict, Telemetry, decode, peek_v2,
 };
 
 /// A robot's sequence stream is forgotten after this long without an accepted packet (ns).
@@ -51,8 +63,11 @@ pub struct RobotSlot {
     pub telemetry: u64,
     /// Accepted Heartbeat packets.
     pub heartbeats: u64,
-    /// Receive counters of this robot (foreign-source drops are only in the table's total).
+    /// Receive counters of this robot (v1: foreign-source drops are only in the table's total;
+    /// v2: every drop of a datagram claiming this robot's id).
     pub rx: RxCounters,
+    /// v2: the newest accepted `(session, sequence)` of this robot.
+    pub window: ReplayWindow,
 }
 
 impl RobotSlot {
@@ -71,6 +86,7 @@ impl RobotSlot {
             telemetry: 0,
             heartbeats: 0,
             rx: RxCounters::default(),
+            window: ReplayWindow::new(),
         }
     }
 
@@ -99,6 +115,8 @@ pub enum DropReason {
     Duplicate,
     /// Older sequence number (reordered or replayed).
     Old,
+    /// v2: a session older than the robot's current one (a replay from before its reboot).
+    OldSession,
 }
 
 /// The outcome of one datagram.
@@ -130,10 +148,39 @@ pub struct RobotTable {
     by_id: HashMap<u16, usize>,
     seq: SeqTable,
     rx: RxCounters,
+    /// Per robot (by index): v2 under its key, or all insecure v1.
+    security: Vec<Security>,
 }
 
 impl RobotTable {
-    /// A table of the site's robots (ids and addresses are unique: the site loader checks).
+    /// Protocol v2: a table of the site's robots, robot `i` authenticated by `keys[i]`.
+    /// Robots without a key (fewer keys than robots) can send nothing that is accepted.
+    pub fn authenticated(robots: &[RobotEntry], keys: Vec<LinkKey>) -> Self {
+        let mut t = Self::new(robots);
+        let mut keys = keys.into_iter();
+        // A robot without a key gets a random one nobody knows.
+        t.security = robots
+            .iter()
+            .map(|_| {
+                Security::Authenticated(
+                    keys.next()
+                        .unwrap_or_else(|| LinkKey::from_bytes(&rand::random::<[u8; 32]>())),
+                )
+            })
+            .collect();
+        t
+    }
+
+    /// `true` when the table speaks protocol v2.
+    pub fn is_authenticated(&self) -> bool {
+        self.security
+            .first()
+            .is_some_and(Security::is_authenticated)
+    }
+
+    /// An **insecure** (protocol v1) table of the site's robots (ids and addresses are unique:
+    /// the site loader checks). For a bench and tests; the bridge uses
+    /// [`RobotTable::authenticated`] unless started `--insecure`.
     pub fn new(robots: &[RobotEntry]) -> Self {
         let slots: Vec<RobotSlot> = robots.iter().map(RobotSlot::new).collect();
         let by_addr = slots
@@ -148,6 +195,7 @@ impl RobotTable {
             by_id,
             seq: SeqTable::new(),
             rx: RxCounters::default(),
+            security: robots.iter().map(|_| Security::Insecure).collect(),
         }
     }
 
@@ -178,6 +226,15 @@ impl RobotTable {
 
     /// Checks one datagram from `src` received at `rx_ns` and updates the robot's state.
     pub fn on_datagram(&mut self, bytes: &[u8], src: SocketAddr, rx_ns: u64) -> Ingress {
+        if self.is_authenticated() {
+            self.on_datagram_v2(bytes, src, rx_ns)
+        } else {
+            self.on_datagram_v1(bytes, src, rx_ns)
+        }
+    }
+
+    /// v1 (insecure): address first, then decode, id, kind, sequence with a 1 s resync.
+    fn on_datagram_v1(&mut self, bytes: &[u8], src: SocketAddr, rx_ns: u64) -> Ingress {
         let Some(&index) = self.by_addr.get(&canonical(src)) else {
             bump(&mut self.rx.foreign_source);
             return Ingress::Dropped(DropReason::ForeignSource);
@@ -222,30 +279,103 @@ impl RobotTable {
             SeqVerdict::Duplicate => return Ingress::Dropped(DropReason::Duplicate),
             SeqVerdict::Old => return Ingress::Dropped(DropReason::Old),
         }
-        slot.last_accept_ns = Some(rx_ns);
-        slot.echo_us = header.timestamp_us;
-        match packet.message {
-            Message::Telemetry(telemetry) => {
-                slot.last_telemetry_ns = Some(rx_ns);
-                slot.left_speed = telemetry.left_speed;
-                slot.right_speed = telemetry.right_speed;
-                slot.battery_mv = telemetry.battery_mv;
-                slot.telemetry += 1;
-                Ingress::Telemetry { index, telemetry }
-            }
-            Message::Heartbeat(heartbeat) => {
-                slot.robot_state = Some(heartbeat.state);
-                slot.heartbeats += 1;
-                if heartbeat.echo_timestamp_us != 0 {
-                    let now_us = rx_ns / 1_000;
-                    slot.rtt_us = now_us.checked_sub(heartbeat.echo_timestamp_us);
+        accept(index, slot, &header, packet.message, rx_ns)
+    }
+
+    /// v2: id, tag, direction, decode, kind, source address, replay window.
+    fn on_datagram_v2(&mut self, bytes: &[u8], src: SocketAddr, rx_ns: u64) -> Ingress {
+        let by_addr = self.by_addr.get(&canonical(src)).copied();
+        let claimed = match peek_v2(bytes) {
+            Ok(c) => c,
+            Err(e) => {
+                // Not even a v2 frame: counted for the table and, if the address is a robot's,
+                // for that robot (nothing in it can be believed).
+                self.rx.record_decode_error(&e);
+                if let Some(slot) = by_addr.and_then(|i| self.robots.get_mut(i)) {
+                    slot.rx.record_decode_error(&e);
                 }
-                Ingress::Heartbeat { index, heartbeat }
+                return Ingress::Dropped(DropReason::Decode(e));
             }
-            // Rejected above.
-            Message::Command(_) | Message::Stop(_) => {
-                Ingress::Dropped(DropReason::UnexpectedKind(Kind::Command))
+        };
+        let Some(&index) = self.by_id.get(&claimed.robot_id) else {
+            bump(&mut self.rx.wrong_robot);
+            return Ingress::Dropped(DropReason::WrongRobot {
+                id: claimed.robot_id,
+            });
+        };
+        let (Some(slot), Some(security)) = (self.robots.get_mut(index), self.security.get(index))
+        else {
+            bump(&mut self.rx.wrong_robot);
+            return Ingress::Dropped(DropReason::WrongRobot {
+                id: claimed.robot_id,
+            });
+        };
+        let frame = match security.open(bytes, Direction::ToBase) {
+            Ok(f) => f,
+            Err(e) => {
+                self.rx.record_decode_error(&e);
+                slot.rx.record_decode_error(&e);
+                return Ingress::Dropped(DropReason::Decode(e));
             }
+        };
+        // Authenticated from here on: the datagram is robot `index`'s.
+        let packet = frame.packet;
+        let header = packet.header;
+        if let Message::Command(_) | Message::Stop(_) = packet.message {
+            bump(&mut self.rx.unexpected_kind);
+            bump(&mut slot.rx.unexpected_kind);
+            return Ingress::Dropped(DropReason::UnexpectedKind(packet.message.kind()));
+        }
+        if canonical(src) != canonical(slot.addr) {
+            bump(&mut self.rx.foreign_source);
+            bump(&mut slot.rx.foreign_source);
+            return Ingress::Dropped(DropReason::ForeignSource);
+        }
+        let session = frame.session.unwrap_or(0);
+        let verdict = slot.window.accept(session, header.seq);
+        self.rx.record_replay(verdict);
+        slot.rx.record_replay(verdict);
+        match verdict {
+            ReplayVerdict::Accepted { .. } => {}
+            ReplayVerdict::Duplicate => return Ingress::Dropped(DropReason::Duplicate),
+            ReplayVerdict::Old => return Ingress::Dropped(DropReason::Old),
+            ReplayVerdict::OldSession => return Ingress::Dropped(DropReason::OldSession),
+        }
+        accept(index, slot, &header, packet.message, rx_ns)
+    }
+}
+
+/// Updates `slot` with an accepted packet (any protocol) and says what it was.
+fn accept(
+    index: usize,
+    slot: &mut RobotSlot,
+    header: &Header,
+    message: Message,
+    rx_ns: u64,
+) -> Ingress {
+    slot.last_accept_ns = Some(rx_ns);
+    slot.echo_us = header.timestamp_us;
+    match message {
+        Message::Telemetry(telemetry) => {
+            slot.last_telemetry_ns = Some(rx_ns);
+            slot.left_speed = telemetry.left_speed;
+            slot.right_speed = telemetry.right_speed;
+            slot.battery_mv = telemetry.battery_mv;
+            slot.telemetry += 1;
+            Ingress::Telemetry { index, telemetry }
+        }
+        Message::Heartbeat(heartbeat) => {
+            slot.robot_state = Some(heartbeat.state);
+            slot.heartbeats += 1;
+            if heartbeat.echo_timestamp_us != 0 {
+                let now_us = rx_ns / 1_000;
+                slot.rtt_us = now_us.checked_sub(heartbeat.echo_timestamp_us);
+            }
+            Ingress::Heartbeat { index, heartbeat }
+        }
+        // Rejected above.
+        Message::Command(_) | Message::Stop(_) => {
+            Ingress::Dropped(DropReason::UnexpectedKind(Kind::Command))
         }
     }
 }
@@ -269,7 +399,7 @@ fn bump(c: &mut u64) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use dcm_wire::{Command, Header, MAX_PACKET, Packet, Stop, StopReason, encode};
+    use dcm_wire::{Command, MAX_PACKET, Packet, Stop, StopReason, encode};
 
     fn entries() -> Vec<RobotEntry> {
         (0..3)
@@ -455,5 +585,103 @@ mod tests {
         assert_eq!(r.rtt_us, Some(500));
         assert_eq!(r.heartbeats, 1);
         assert!(r.last_telemetry_ns.is_none());
+    }
+
+    fn v2(key: u8, id: u16, session: u32, seq: u32, message: Message) -> Vec<u8> {
+        let p = Packet::new(
+            Header {
+                robot_id: id,
+                flags: 0,
+                seq,
+                timestamp_us: 777,
+            },
+            message,
+        );
+        let mut buf = [0u8; MAX_PACKET];
+        let k = LinkKey::from_bytes(&[key; 32]);
+        let n = dcm_wire::encode_v2(&p, Direction::ToBase, session, &k, &mut buf).unwrap();
+        buf[..n].to_vec()
+    }
+
+    fn keyed() -> RobotTable {
+        let keys = (0..3).map(|i| LinkKey::from_bytes(&[10 + i; 32])).collect();
+        RobotTable::authenticated(&entries(), keys)
+    }
+
+    #[test]
+    fn v2_identity_is_the_key_and_the_address_only_filters() {
+        let mut t = keyed();
+        assert!(t.is_authenticated());
+        // Robot 1 under its key from its address: accepted.
+        assert!(matches!(
+            t.on_datagram(&v2(11, 1, 5, 0, telemetry(0.5)), addr(1), 1),
+            Ingress::Telemetry { index: 1, .. }
+        ));
+        // Robot 1's id under robot 0's key, from robot 1's address: forged.
+        assert!(matches!(
+            t.on_datagram(&v2(10, 1, 5, 1, telemetry(9.0)), addr(1), 2),
+            Ingress::Dropped(DropReason::Decode(DecodeError::BadTag))
+        ));
+        // Genuine, but from another address: the secondary filter drops it.
+        assert_eq!(
+            t.on_datagram(&v2(11, 1, 5, 2, telemetry(9.0)), addr(2), 3),
+            Ingress::Dropped(DropReason::ForeignSource)
+        );
+        // An id that is not a site robot.
+        assert_eq!(
+            t.on_datagram(&v2(11, 40, 5, 3, telemetry(9.0)), addr(1), 4),
+            Ingress::Dropped(DropReason::WrongRobot { id: 40 })
+        );
+        // v1 packets are not spoken.
+        assert!(matches!(
+            t.on_datagram(&bytes(1, 9, telemetry(9.0)), addr(1), 5),
+            Ingress::Dropped(DropReason::Decode(_))
+        ));
+        let r = t.get(1).unwrap();
+        assert_eq!(
+            (r.rx.accepted, r.rx.bad_tag, r.rx.foreign_source),
+            (1, 1, 1)
+        );
+        assert_eq!(r.window.newest(), Some((5, 0)));
+        assert_eq!(r.telemetry, 1);
+    }
+
+    #[test]
+    fn v2_replays_and_forged_resyncs_move_nothing() {
+        let mut t = keyed();
+        let captured = v2(10, 0, 5, 100, telemetry(1.0));
+        assert!(matches!(
+            t.on_datagram(&captured, addr(0), 1),
+            Ingress::Telemetry { .. }
+        ));
+        assert_eq!(
+            t.on_datagram(&captured, addr(0), 2),
+            Ingress::Dropped(DropReason::Duplicate)
+        );
+        // Silence does not reopen the window (v1 resynced after 1 s).
+        assert_eq!(
+            t.on_datagram(&captured, addr(0), 10 * RESYNC_AFTER_NS),
+            Ingress::Dropped(DropReason::Duplicate)
+        );
+        // A forged "reboot" and a forged jump of 2^30 are refused and change nothing.
+        t.on_datagram(&v2(99, 0, 6, 0, telemetry(7.0)), addr(0), 3);
+        t.on_datagram(&v2(99, 0, 5, 100 + (1 << 30), telemetry(7.0)), addr(0), 4);
+        assert_eq!(t.get(0).unwrap().window.newest(), Some((5, 100)));
+        assert_eq!(t.get(0).unwrap().rx.bad_tag, 2);
+        // The genuine next packet and a genuine reboot are accepted.
+        assert!(matches!(
+            t.on_datagram(&v2(10, 0, 5, 101, telemetry(1.1)), addr(0), 5),
+            Ingress::Telemetry { .. }
+        ));
+        assert!(matches!(
+            t.on_datagram(&v2(10, 0, 6, 0, telemetry(1.2)), addr(0), 6),
+            Ingress::Telemetry { .. }
+        ));
+        assert_eq!(
+            t.on_datagram(&captured, addr(0), 7),
+            Ingress::Dropped(DropReason::OldSession)
+        );
+        let r = t.get(0).unwrap();
+        assert_eq!((r.rx.new_sessions, r.rx.old_session), (1, 1));
     }
 }

@@ -49,6 +49,12 @@ pub struct BridgeSettings {
     pub stale_after_ms: u64,
     /// `bridge.rate_hz`: loop rate (commands re-sent, states published).
     pub rate_hz: f64,
+    /// `key_dir` (default `<state_dir>/keys`): the robots' link keys, `robot-<id>.key`, loaded
+    /// at start (protocol v2). `None` only in settings built by hand.
+    pub key_dir: Option<PathBuf>,
+    /// Speak the unauthenticated protocol v1 (`dcm-bridge --insecure`, a bench only); the keys
+    /// are not loaded.
+    pub insecure: bool,
 }
 
 impl BridgeSettings {
@@ -72,6 +78,8 @@ impl BridgeSettings {
             command_validity_ms: b.command_validity_ms,
             stale_after_ms: b.stale_after_ms,
             rate_hz: b.rate_hz,
+            key_dir: Some(dcm_keys::site_key_dir(site)),
+            insecure: false,
         };
         s.check().map_err(|(key, reason)| SettingsError::Invalid {
             file: site.path.display().to_string(),
@@ -145,11 +153,20 @@ impl BridgeSettings {
         u64::try_from(self.period().as_nanos()).unwrap_or(u64::MAX)
     }
 
+    /// The protocol the link speaks, for logs: `v2 (keys in <dir>)` or `v1 INSECURE`.
+    pub fn link_text(&self) -> String {
+        match (&self.key_dir, self.insecure) {
+            (_, true) => "v1 INSECURE (no authentication)".into(),
+            (Some(d), false) => format!("v2 (keys in {})", d.display()),
+            (None, false) => "v2 (no key folder configured)".into(),
+        }
+    }
+
     /// The one-line summary `--check-config` prints.
     pub fn summary(&self) -> String {
         format!(
             "site {:?}: {} robots, listen {}, ipc prefix {:?}, rate {} Hz, command timeout {} ms, \
-             command validity {} ms, stale after {} ms",
+             command validity {} ms, stale after {} ms, protocol {}",
             self.site_name,
             self.robots.len(),
             self.listen,
@@ -157,7 +174,8 @@ impl BridgeSettings {
             self.rate_hz,
             self.command_timeout_ms,
             self.command_validity_ms,
-            self.stale_after_ms
+            self.stale_after_ms,
+            self.link_text()
         )
     }
 
@@ -201,6 +219,10 @@ impl BridgeSettings {
                 robots_text(&self.robots),
                 robots_text(&new.robots)
             ));
+        }
+        if self.key_dir != new.key_dir {
+            plan.needs_restart
+                .push(format!("key_dir: {:?} -> {:?}", self.key_dir, new.key_dir));
         }
         if self.ipc_prefix != new.ipc_prefix {
             plan.needs_restart.push(format!(
@@ -265,6 +287,8 @@ mod tests {
             command_validity_ms: 250,
             stale_after_ms: 300,
             rate_hz: 50.0,
+            key_dir: None,
+            insecure: false,
         }
     }
 

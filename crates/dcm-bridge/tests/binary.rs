@@ -130,6 +130,8 @@ fn sigterm_stops_every_robot_and_exits_zero() {
     let mut child = Command::new(BIN)
         .arg("--site")
         .arg(&site)
+        // The fake robots speak v1; the root's tests/auth.rs runs the bridge with keys.
+        .arg("--insecure")
         .env("NOTIFY_SOCKET", &notify_path)
         .env("WATCHDOG_USEC", "200000")
         .env("RUST_LOG", "info")

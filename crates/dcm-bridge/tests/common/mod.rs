@@ -221,7 +221,9 @@ impl Harness {
         let thread_life = life.clone();
         let thread_site = site.clone();
         let handle = std::thread::spawn(move || -> Result<BridgeCounters, String> {
-            let settings = BridgeSettings::load(&thread_site).map_err(|e| e.to_string())?;
+            let mut settings = BridgeSettings::load(&thread_site).map_err(|e| e.to_string())?;
+            // The fake robots of these tests speak v1 (tests/auth.rs at the root covers v2).
+            settings.insecure = true;
             let mut bridge = Bridge::start(settings).map_err(|e| e.to_string())?;
             let _ = tx.send(bridge.local_addr());
             let mut life = thread_life;

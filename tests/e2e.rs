@@ -89,6 +89,9 @@ impl Stack {
         site.push_str(&format!("[bridge]\nlisten = \"127.0.0.1:{base}\"\n"));
         let path = dir.join("site.toml");
         std::fs::write(&path, site).unwrap();
+        // Protocol v2: the robots' keys in the site's default key folder, <state_dir>/keys.
+        let ids: Vec<u16> = (0..N as u16).collect();
+        dcm_keys::provision(&dir.join("state/keys"), &ids, false).unwrap();
         Stack {
             dir,
             site: path,
@@ -118,6 +121,8 @@ impl Stack {
                 (self.base + 1).to_string(),
                 "--record".into(),
                 self.dir.join("fleet").display().to_string(),
+                "--key-dir".into(),
+                self.dir.join("state/keys").display().to_string(),
             ]
         } else {
             vec!["--site".to_string(), self.site.display().to_string()]

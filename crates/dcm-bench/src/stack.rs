@@ -170,8 +170,11 @@ impl PrivateSite {
         ));
         let site = dir.join("site.toml");
         std::fs::write(&site, t)?;
-        dcm_config::Site::load(&site)
+        let loaded = dcm_config::Site::load(&site)
             .with_context(|| format!("the generated site {} is invalid", site.display()))?;
+        // Protocol v2 keys for the fleet, as `dcm-stack run` makes them.
+        let ids: Vec<u16> = loaded.config.robots.iter().map(|r| r.id).collect();
+        dcm_keys::provision(&dcm_keys::site_key_dir(&loaded), &ids, false)?;
         Ok(PrivateSite {
             dir,
             site,
@@ -216,6 +219,8 @@ pub fn spawn_fleet(site: &PrivateSite) -> Result<Proc> {
         first.port().to_string(),
         "--timeout-ms".into(),
         "250".into(),
+        "--key-dir".into(),
+        site.dir.join("state").join("keys").display().to_string(),
     ];
     spawn("dcm-fleet", &args, &site.dir.join("logs"))
 }

@@ -175,6 +175,19 @@ fn main() -> Result<()> {
         std::fs::remove_dir_all(&s.config.state_dir)
             .with_context(|| format!("clearing {}", s.config.state_dir.display()))?;
     }
+    // Protocol v2: a key for every robot of the simulated fleet (kept if already there), in
+    // the site's key folder (default <state_dir>/keys), mode 0600; bridge and fleet load them.
+    let key_dir = dcm_keys::site_key_dir(&s);
+    let ids: Vec<u16> = s.config.robots.iter().map(|r| r.id).collect();
+    let fresh = dcm_keys::provision(&key_dir, &ids, false)
+        .with_context(|| format!("generating the fleet's keys in {}", key_dir.display()))?;
+    if !fresh.is_empty() {
+        println!(
+            "dcm-stack: generated {} robot key(s) in {}",
+            fresh.len(),
+            key_dir.display()
+        );
+    }
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))?;
     signal_hook::flag::register(signal_hook::consts::SIGTERM, Arc::clone(&stop))?;
@@ -196,6 +209,8 @@ fn main() -> Result<()> {
         fleet_dir.display().to_string(),
         "--timeout-ms".into(),
         "250".into(),
+        "--key-dir".into(),
+        key_dir.display().to_string(),
     ];
     if loss > 0.0 {
         fleet_args.extend(["--loss".into(), loss.to_string()]);

@@ -71,7 +71,7 @@ fn parse_ids(text: &str) -> Result<Vec<u16>> {
             ids.push(part.parse().with_context(|| format!("robot id `{part}`"))?);
         }
     }
-    if ids.iter().any(|&i| i == dcm_wire::BROADCAST_ID) {
+    if ids.contains(&dcm_wire::BROADCAST_ID) {
         bail!("65535 is not a robot id");
     }
     Ok(ids)

@@ -11,7 +11,7 @@ use std::time::Duration;
 use dcm_wire::{
     BROADCAST_ID, Command, Direction, Header, Heartbeat, LinkKey, MAX_PACKET, MAX_PEERS, Message,
     NodeState, Packet, PeerRssi, ReplayVerdict, ReplayWindow, RxCounters, Security, SeqTracker,
-    SeqVerdict, Telemetry, TxCounter,
+    SeqVerdict, Telemetry, TxCounter, peek_v2,
 };
 
 use dcm_robot_model::{KheperaIv, RobotModel};
@@ -219,6 +219,15 @@ impl<B: RobotBackend> RobotNode<B> {
     /// Handles one received datagram at `now`. Returns the kind acted upon, or `None` if the
     /// datagram was dropped (and counted).
     pub fn on_datagram(&mut self, now: Duration, bytes: &[u8]) -> Option<dcm_wire::Kind> {
+        // v2, PROTOCOL.md section 3 step 5: a frame for another robot id is not checked against
+        // this robot's key at all.
+        if self.security.is_authenticated()
+            && let Ok(claimed) = peek_v2(bytes)
+            && claimed.robot_id != self.cfg.robot_id
+        {
+            self.stats.rx.wrong_robot += 1;
+            return None;
+        }
         let frame = match self.security.open(bytes, Direction::ToRobot) {
             Ok(f) => f,
             Err(e) => {

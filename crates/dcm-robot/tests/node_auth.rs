@@ -159,6 +159,11 @@ fn reflected_and_v1_packets_are_dropped() {
     let reflected = frame(&KEY, Direction::ToBase, 5, 0, drive(300, 300));
     assert_eq!(n.on_datagram(ms(0), &reflected), None);
     assert_eq!(n.stats().rx.bad_direction, 1);
+    // A frame for another robot is dropped before its tag is even checked.
+    let mut other = command(&KEY, 5, 0, 300);
+    other[4] = 4;
+    assert_eq!(n.on_datagram(ms(0), &other), None);
+    assert_eq!((n.stats().rx.wrong_robot, n.stats().rx.bad_tag), (1, 0));
     let mut buf = [0u8; MAX_PACKET];
     let v1 = Packet::new(
         Header {

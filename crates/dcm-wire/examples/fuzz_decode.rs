@@ -3,8 +3,9 @@
 //! decoders), the v1 frame (raw, and with the CRC recomputed), and through those each payload
 //! kind (Command, Telemetry with 0..=64 peers, Heartbeat, Stop). Inputs are random bytes and
 //! mutated valid packets: bit flips, byte overwrites, truncation, extension, and lies in the
-//! payload-length and peer-count fields. A panic aborts the run; at the end it prints the count
-//! of every outcome per target.
+//! payload-length and peer-count fields. A panic aborts the run, and so does a changed v2 frame
+//! that verifies without re-tagging (a forgery; `ok` under `v2-raw` counts mutations that left
+//! the frame byte-identical). At the end it prints the count of every outcome per target.
 //!
 //! `cargo run --release -p dcm-wire --example fuzz_decode -- 10000000 [seed]`
 
@@ -222,7 +223,8 @@ fn main() {
         input.clear();
         let result = match target {
             "v2-raw" | "v2-retagged" => {
-                input.extend_from_slice(&v2[rng.below(v2.len())]);
+                let original = &v2[rng.below(v2.len())];
+                input.extend_from_slice(original);
                 mutate(&mut rng, &mut input, 24);
                 if target == "v2-retagged" && input.len() >= TAG_LEN {
                     // Re-tag the mutated body so the checks after the tag are exercised.
@@ -233,7 +235,12 @@ fn main() {
                     input[body..].copy_from_slice(&full[..TAG_LEN]);
                 }
                 let _ = peek_v2(&input);
-                outcome(&decode_v2(&input, &key))
+                let r = decode_v2(&input, &key);
+                if target == "v2-raw" && r.is_ok() && input != *original {
+                    // A changed frame that verifies without the key: a forgery.
+                    panic!("forged frame accepted: {input:02x?}");
+                }
+                outcome(&r)
             }
             "v1-raw" | "v1-recrc" => {
                 input.extend_from_slice(&v1[rng.below(v1.len())]);

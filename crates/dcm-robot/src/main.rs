@@ -69,7 +69,8 @@ struct Args {
         conflicts_with = "insecure"
     )]
     key_file: Option<PathBuf>,
-    /// Where the session (boot) counter is kept; default `<key file>.session`.
+    /// Where the session (boot) counter is kept; default: the key file with the extension
+    /// `.session` (`robot.key` -> `robot.session`).
     #[arg(long, requires = "key_file")]
     session_file: Option<PathBuf>,
     /// Speak the unauthenticated protocol v1: anyone on the network can drive the robot.

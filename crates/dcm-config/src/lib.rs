@@ -99,6 +99,10 @@ pub struct IngestConfig {
     pub max_pairing_gap_ms: u64,
     /// Length of the pose history per robot (entries).
     pub pose_history: usize,
+    /// Most disk the sample log may take (MiB). When an append would pass it, the log is
+    /// compacted: the oldest records are removed (counted, logged) until it is at most half
+    /// this size (see `dcm_ingest::samplelog`).
+    pub max_log_mb: u64,
 }
 
 impl Default for IngestConfig {
@@ -107,8 +111,80 @@ impl Default for IngestConfig {
             publish_hz: 2.0,
             max_pairing_gap_ms: 100,
             pose_history: 256,
+            max_log_mb: 256,
         }
     }
+}
+
+/// `[plausibility]`: the gates every pose and RSSI reading passes before it is published
+/// (bridge) and again before it is learned or logged (ingest). A reading that fails a gate is
+/// counted per robot and reason and never used.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlausibilityConfig {
+    /// Weakest physical RSSI (dBm); weaker readings are dropped.
+    pub rssi_min_dbm: f64,
+    /// Strongest physical RSSI (dBm); stronger readings are dropped.
+    pub rssi_max_dbm: f64,
+    /// A pose may move at most `speed_margin` times the robot's top speed
+    /// (`dcm_robot_model`'s wheel-speed limit) times the time since the robot's last accepted
+    /// pose, plus `jump_slack_m`.
+    pub speed_margin: f64,
+    /// Position noise allowed on top of the speed bound (m): odometry or motion-capture jitter.
+    pub jump_slack_m: f64,
+    /// A reading or pose stamped further than this ahead of the receiver's clock is dropped
+    /// (ms).
+    pub max_future_ms: u64,
+    /// A reading or pose older than this when it arrives is dropped (ms).
+    pub max_reading_age_ms: u64,
+}
+
+impl Default for PlausibilityConfig {
+    fn default() -> Self {
+        Self {
+            rssi_min_dbm: -100.0,
+            rssi_max_dbm: 0.0,
+            speed_margin: 1.5,
+            jump_slack_m: 0.05,
+            max_future_ms: 50,
+            max_reading_age_ms: 2000,
+        }
+    }
+}
+
+/// Upper bounds of the site's size and time keys (`docs/CONFIG.md` gives the reason of
+/// each). Every daemon refuses a site beyond one of them.
+pub mod bounds {
+    /// Most robots of a site (the IPC messages hold 64).
+    pub const MAX_SITE_ROBOTS: usize = 64;
+    /// Longest command timeout and command validity (ms): at the Khepera IV's ~1 m/s a robot
+    /// driving blind for longer than this covers 5 m, more than the arena.
+    pub const MAX_COMMAND_MS: u64 = 5000;
+    /// Longest staleness and state age (ms): a 5 s old pose is up to 5 m off.
+    pub const MAX_STATE_AGE_MS: u64 = 5000;
+    /// Fastest loop (Hz).
+    pub const MAX_RATE_HZ: f64 = 1000.0;
+    /// Fastest model publishing (Hz): a snapshot copy costs ~1 ms at 2000 points.
+    pub const MAX_PUBLISH_HZ: f64 = 100.0;
+    /// Longest pairing gap (ms): a pose 5 s from its reading is up to 5 m off.
+    pub const MAX_PAIRING_GAP_MS: u64 = 5000;
+    /// Longest pose history (entries per robot; 64 robots x 16384 x 32 B = 32 MiB).
+    pub const MAX_POSE_HISTORY: usize = 16_384;
+    /// Largest sample log (MiB): 16 GiB, ~11 h at 20 robots before the first compaction, and
+    /// a replay of a full log at start-up of a few minutes.
+    pub const MAX_LOG_MB: u64 = 16_384;
+    /// Most GP points the model snapshot holds.
+    pub const MAX_GP_POINTS: usize = 2000;
+    /// Range of the RSSI gate's bounds (dBm).
+    pub const RSSI_RANGE_DBM: (f64, f64) = (-150.0, 50.0);
+    /// Largest speed margin of the pose gate.
+    pub const MAX_SPEED_MARGIN: f64 = 10.0;
+    /// Largest position slack of the pose gate (m).
+    pub const MAX_JUMP_SLACK_M: f64 = 1.0;
+    /// Largest future tolerance (ms).
+    pub const MAX_FUTURE_MS: u64 = 1000;
+    /// Oldest reading accepted at all (ms).
+    pub const MAX_READING_AGE_MS: u64 = 60_000;
 }
 
 /// The whole site file.
@@ -139,6 +215,9 @@ pub struct SiteConfig {
     /// Ingest settings.
     #[serde(default)]
     pub ingest: IngestConfig,
+    /// Plausibility gates (bridge and ingest).
+    #[serde(default)]
+    pub plausibility: PlausibilityConfig,
 }
 
 fn default_prefix() -> String {
@@ -192,7 +271,43 @@ impl Site {
             path: path.to_path_buf(),
         };
         site.validate()?;
+        site.scenario
+            .validate_params()
+            .map_err(|e| site.scenario_error(e))?;
         Ok(site)
+    }
+
+    /// The world check of the site's scenario, run by every daemon that links the world code
+    /// (the controller, ingest, the simulated fleet) after [`Site::load`]: `check` is
+    /// `dcm_world::scenario::check_world_dir` (the map, and with a dataset the truth). Its
+    /// error is reported under the site's `scenario` key, naming the scenario file.
+    pub fn validate_world<T>(
+        &self,
+        check: impl FnOnce(&Scenario, &Path) -> Result<T, FileError>,
+    ) -> Result<T, ConfigError> {
+        check(&self.scenario, &self.config.world).map_err(|e| match e {
+            FileError::Invalid { key, reason, .. } if key == "world" => {
+                self.invalid("world", reason)
+            }
+            e => self.scenario_error(e),
+        })
+    }
+
+    /// A scenario error under the site's `scenario` key, the scenario named by its file.
+    fn scenario_error(&self, e: FileError) -> ConfigError {
+        let e = match e {
+            FileError::Invalid { key, reason, .. } => FileError::Invalid {
+                file: self.config.scenario.display().to_string(),
+                key,
+                reason,
+            },
+            e => e,
+        };
+        FileError::Referenced {
+            file: self.path.display().to_string(),
+            key: "scenario".into(),
+            source: Box::new(e),
+        }
     }
 
     fn invalid(&self, key: impl Into<String>, reason: impl Into<String>) -> ConfigError {
@@ -202,7 +317,7 @@ impl Site {
     fn validate(&self) -> Result<(), ConfigError> {
         let c = &self.config;
         let n = c.robots.len();
-        if n == 0 || n > MAX_ROBOTS.min(64) {
+        if n == 0 || n > MAX_ROBOTS.min(bounds::MAX_SITE_ROBOTS) {
             return Err(self.invalid("robots", "need 1..=64 robots"));
         }
         if n != self.scenario.robots.len() {
@@ -225,10 +340,27 @@ impl Site {
                 return Err(self.invalid(format!("robots[{i}].addr"), "duplicate address"));
             }
         }
+        use bounds::*;
         let pos = |v: f64| v.is_finite() && v > 0.0;
-        if !pos(c.controller.rate_hz) || c.controller.rate_hz > 1000.0 {
-            return Err(self.invalid("controller.rate_hz", "must be in (0, 1000]"));
-        }
+        let rate = |key: &str, v: f64, max: f64| {
+            if !pos(v) {
+                Err(self.invalid(key, format!("must be a finite number > 0, got {v}")))
+            } else if v > max {
+                Err(self.invalid(key, format!("{v} exceeds the bound {max}")))
+            } else {
+                Ok(())
+            }
+        };
+        let within = |key: &str, v: u64, min: u64, max: u64| {
+            if v < min {
+                Err(self.invalid(key, format!("{v} is below the least value {min}")))
+            } else if v > max {
+                Err(self.invalid(key, format!("{v} exceeds the bound {max}")))
+            } else {
+                Ok(())
+            }
+        };
+        rate("controller.rate_hz", c.controller.rate_hz, MAX_RATE_HZ)?;
         if c.controller.realtime_priority > 99 {
             return Err(self.invalid(
                 "controller.realtime_priority",
@@ -243,23 +375,106 @@ impl Site {
                 "must be > 0 and at most one period",
             ));
         }
-        if !pos(c.bridge.rate_hz) {
-            return Err(self.invalid("bridge.rate_hz", "must be > 0"));
+        within(
+            "controller.max_state_age_ms",
+            c.controller.max_state_age_ms,
+            1,
+            MAX_STATE_AGE_MS,
+        )?;
+        within(
+            "controller.command_validity_ms",
+            u64::from(c.controller.command_validity_ms),
+            1,
+            MAX_COMMAND_MS,
+        )?;
+        rate("bridge.rate_hz", c.bridge.rate_hz, MAX_RATE_HZ)?;
+        within(
+            "bridge.command_timeout_ms",
+            c.bridge.command_timeout_ms,
+            1,
+            MAX_COMMAND_MS,
+        )?;
+        within(
+            "bridge.command_validity_ms",
+            u64::from(c.bridge.command_validity_ms),
+            0,
+            MAX_COMMAND_MS,
+        )?;
+        within(
+            "bridge.stale_after_ms",
+            c.bridge.stale_after_ms,
+            1,
+            MAX_STATE_AGE_MS,
+        )?;
+        rate("ingest.publish_hz", c.ingest.publish_hz, MAX_PUBLISH_HZ)?;
+        within(
+            "ingest.max_pairing_gap_ms",
+            c.ingest.max_pairing_gap_ms,
+            1,
+            MAX_PAIRING_GAP_MS,
+        )?;
+        within(
+            "ingest.pose_history",
+            c.ingest.pose_history as u64,
+            2,
+            MAX_POSE_HISTORY as u64,
+        )?;
+        within("ingest.max_log_mb", c.ingest.max_log_mb, 1, MAX_LOG_MB)?;
+        let p = &c.plausibility;
+        let (lo, hi) = RSSI_RANGE_DBM;
+        for (key, v) in [
+            ("plausibility.rssi_min_dbm", p.rssi_min_dbm),
+            ("plausibility.rssi_max_dbm", p.rssi_max_dbm),
+        ] {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return Err(self.invalid(
+                    key,
+                    format!("must be a finite number of dBm in [{lo}, {hi}], got {v}"),
+                ));
+            }
         }
-        if c.bridge.command_timeout_ms == 0 || c.bridge.command_timeout_ms > 5000 {
-            return Err(self.invalid("bridge.command_timeout_ms", "must be in 1..=5000"));
+        if p.rssi_min_dbm >= p.rssi_max_dbm {
+            return Err(self.invalid(
+                "plausibility.rssi_max_dbm",
+                "must be above plausibility.rssi_min_dbm",
+            ));
         }
-        if !pos(c.ingest.publish_hz) {
-            return Err(self.invalid("ingest.publish_hz", "must be > 0"));
+        if !(p.speed_margin.is_finite() && (1.0..=MAX_SPEED_MARGIN).contains(&p.speed_margin)) {
+            return Err(self.invalid(
+                "plausibility.speed_margin",
+                format!("must be in [1, {MAX_SPEED_MARGIN}], got {}", p.speed_margin),
+            ));
         }
-        if c.ingest.pose_history < 2 {
-            return Err(self.invalid("ingest.pose_history", "must be >= 2"));
+        if !(p.jump_slack_m.is_finite() && (0.0..=MAX_JUMP_SLACK_M).contains(&p.jump_slack_m)) {
+            return Err(self.invalid(
+                "plausibility.jump_slack_m",
+                format!(
+                    "must be in [0, {MAX_JUMP_SLACK_M}] m, got {}",
+                    p.jump_slack_m
+                ),
+            ));
         }
-        if self.scenario.gp.budget > 2000 {
+        within(
+            "plausibility.max_future_ms",
+            p.max_future_ms,
+            0,
+            MAX_FUTURE_MS,
+        )?;
+        within(
+            "plausibility.max_reading_age_ms",
+            p.max_reading_age_ms,
+            1,
+            MAX_READING_AGE_MS,
+        )?;
+        if self.scenario.gp.budget > MAX_GP_POINTS {
             return Err(self.invalid(
                 "scenario gp.budget",
-                "the model snapshot holds at most 2000 points",
+                format!("the model snapshot holds at most {MAX_GP_POINTS} points"),
             ));
+        }
+        check_state_dir(&c.state_dir).map_err(|r| self.invalid("state_dir", r))?;
+        if !c.world.is_dir() {
+            return Err(self.invalid("world", format!("{} is not a folder", c.world.display())));
         }
         if c.ipc_prefix.is_empty()
             || !c
@@ -273,6 +488,30 @@ impl Site {
             ));
         }
         Ok(())
+    }
+}
+
+/// `state_dir` must be a folder, or not exist yet under a folder ingest can create it in.
+fn check_state_dir(dir: &Path) -> Result<(), String> {
+    let mut p = dir;
+    loop {
+        match std::fs::metadata(p) {
+            Ok(m) if m.is_dir() => return Ok(()),
+            Ok(_) if p == dir => {
+                return Err(format!("{} exists and is not a folder", dir.display()));
+            }
+            Ok(_) => {
+                return Err(format!(
+                    "{} cannot be created: {} is not a folder",
+                    dir.display(),
+                    p.display()
+                ));
+            }
+            Err(_) => match p.parent() {
+                Some(parent) if !parent.as_os_str().is_empty() => p = parent,
+                _ => return Ok(()),
+            },
+        }
     }
 }
 
@@ -354,5 +593,98 @@ addr = "127.0.0.1:47805"
             e.contains("site.toml: `scenario`: ") && e.contains("no-such-scenario.toml"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn every_size_and_time_key_has_an_upper_bound() {
+        for (extra, key) in [
+            (
+                "[controller]\nmax_state_age_ms = 3600000",
+                "controller.max_state_age_ms",
+            ),
+            (
+                "[controller]\ncommand_validity_ms = 4000000000",
+                "controller.command_validity_ms",
+            ),
+            ("[bridge]\nstale_after_ms = 100000", "bridge.stale_after_ms"),
+            (
+                "[bridge]\ncommand_validity_ms = 60000",
+                "bridge.command_validity_ms",
+            ),
+            (
+                "[ingest]\npose_history = 100000000000",
+                "ingest.pose_history",
+            ),
+            (
+                "[ingest]\nmax_pairing_gap_ms = 100000",
+                "ingest.max_pairing_gap_ms",
+            ),
+            ("[ingest]\npublish_hz = 1e9", "ingest.publish_hz"),
+            ("[ingest]\nmax_log_mb = 100000000", "ingest.max_log_mb"),
+            (
+                "[plausibility]\nrssi_max_dbm = 3276.7",
+                "plausibility.rssi_max_dbm",
+            ),
+            (
+                "[plausibility]\nrssi_min_dbm = nan",
+                "plausibility.rssi_min_dbm",
+            ),
+            (
+                "[plausibility]\nmax_reading_age_ms = 100000000",
+                "plausibility.max_reading_age_ms",
+            ),
+        ] {
+            let e = Site::parse(&cfg_path(), &site_text(extra))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(&format!("`{key}`")), "{extra}: {e}");
+        }
+        let e = Site::parse(
+            &cfg_path(),
+            &site_text("[controller]\nmax_state_age_ms = 3600000"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.ends_with("`controller.max_state_age_ms`: 3600000 exceeds the bound 5000"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn state_dir_and_world_must_be_folders() {
+        let t = site_text("").replace("/tmp/dcm-test-state", "/etc/hostname");
+        let e = Site::parse(&cfg_path(), &t).unwrap_err().to_string();
+        assert!(
+            e.contains("`state_dir`") && e.contains("not a folder"),
+            "{e}"
+        );
+        let t = site_text("").replace("/tmp/dcm-test-state", "/etc/hostname/state");
+        let e = Site::parse(&cfg_path(), &t).unwrap_err().to_string();
+        assert!(e.contains("`state_dir`"), "{e}");
+        let t = site_text("").replace("../data/dcm-rssi", "../data/no-such-world");
+        let e = Site::parse(&cfg_path(), &t).unwrap_err().to_string();
+        assert!(e.contains("`world`"), "{e}");
+    }
+
+    #[test]
+    fn the_scenario_parameters_are_checked_under_the_scenario_key() {
+        let s = Site::load(&cfg_path()).unwrap();
+        let mut bad = s.scenario.clone();
+        bad.data.eps = f64::NAN;
+        let e = s
+            .scenario_error(bad.validate_params().unwrap_err())
+            .to_string();
+        assert!(
+            e.contains("site.toml: `scenario`: ") && e.contains("paper-5.toml: `data.eps`"),
+            "{e}"
+        );
+        let e = s
+            .validate_world(|_, _| -> Result<(), FileError> {
+                Err(FileError::invalid("x", "world", "no map"))
+            })
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("site.toml: `world`: "), "{e}");
     }
 }

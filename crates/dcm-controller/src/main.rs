@@ -39,6 +39,10 @@ struct Args {
 /// no RSSI dataset) and builds the setup.
 fn load(path: &Path) -> Result<(Site, ControllerSetup)> {
     let site = Site::load(path).with_context(|| format!("loading site {}", path.display()))?;
+    // The one validator's world half: the starts and task places on the map and, with a
+    // dataset, the starts' connectivity (dcm-ingest and dcm-fleet run the same check).
+    site.validate_world(dcm_world::scenario::check_world_dir)
+        .with_context(|| format!("checking site {}", path.display()))?;
     let world = &site.config.world;
     let map = OccupancyMap::load_dir(world)
         .with_context(|| format!("loading the map of {}", world.display()))?;

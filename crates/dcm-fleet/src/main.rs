@@ -94,10 +94,15 @@ struct Args {
     /// Stop after this many simulated seconds (default: run until SIGINT/SIGTERM).
     #[arg(long)]
     duration_s: Option<f64>,
+    /// Validate the scenario against the world (the daemons' one validator), print a summary,
+    /// exit.
+    #[arg(long)]
+    check_config: bool,
 }
 
 fn config(args: Args) -> Result<FleetConfig> {
     let scenario = Scenario::load(&args.scenario)?;
+    let path = args.scenario.display().to_string();
     let mut cfg = FleetConfig::new(scenario, args.base);
     if let Some(w) = args.world {
         cfg.world_dir = w;
@@ -129,6 +134,13 @@ fn config(args: Args) -> Result<FleetConfig> {
         Some(s) if (0.0..1e9).contains(&s) => Some(Duration::from_secs_f64(s)),
         Some(s) => bail!("--duration-s must be a number of seconds >= 0, got {s}"),
     };
+    // The one validator of the daemons (dcm_world::scenario::check_world_dir), under the truth
+    // the fleet simulates: an invalid scenario is refused, not run.
+    let mut checked = cfg.scenario.clone();
+    checked.truth = cfg.truth;
+    let what = dcm_world::scenario::check_world_dir(&checked, &cfg.world_dir)
+        .map_err(|e| anyhow::anyhow!("{path}: {e}"))?;
+    tracing::debug!(?what, "scenario validated");
     Ok(cfg)
 }
 
@@ -139,7 +151,19 @@ fn main() -> Result<()> {
         )
         .with_writer(std::io::stderr)
         .init();
-    let cfg = config(Args::parse())?;
+    let args = Args::parse();
+    let check_only = args.check_config;
+    let cfg = config(args)?;
+    if check_only {
+        println!(
+            "dcm-fleet: ok: scenario {:?}, {} robots, world {}, truth {:?}",
+            cfg.scenario.name,
+            cfg.robot_count(),
+            cfg.world_dir.display(),
+            cfg.truth
+        );
+        return Ok(());
+    }
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, Arc::clone(&stop)).context("installing signal handler")?;

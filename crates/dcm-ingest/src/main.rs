@@ -21,6 +21,9 @@ fn main() -> ExitCode {
 
 fn real_main(args: &Args) -> Result<()> {
     let site = Site::load(&args.site).with_context(|| "loading the site".to_string())?;
+    // The world half of the one validator (the same as dcm-controller's and dcm-fleet's).
+    site.validate_world(dcm_world::scenario::check_world_dir)
+        .with_context(|| "checking the site against its world".to_string())?;
     let sc = &site.scenario;
     // Validates the GP parameters the same way the run does.
     Learner::new(sc.data, sc.gp).context("scenario GP parameters")?;

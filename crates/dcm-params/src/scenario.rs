@@ -172,6 +172,157 @@ impl Scenario {
     }
 }
 
+/// Bounds of the scenario keys that need no world (see `docs/CONFIG.md` for why each).
+pub mod bounds {
+    /// Longest control period `dt` (s): one step of a slower loop moves a robot at `alpha`
+    /// further than the CBF rows' first-order model covers.
+    pub const MAX_DT_S: f64 = 1.0;
+    /// Most control steps of a simulated run (the simulator allocates per step).
+    pub const MAX_STEPS: usize = 10_000_000;
+    /// Largest robot speed bound `control.alpha` (m/s): the Khepera IV's motors top out at
+    /// about 1 m/s (`dcm_robot_model::KheperaIv::MAX_WHEEL_UNITS`).
+    pub const MAX_ALPHA_M_S: f64 = 1.0;
+    /// Largest safety distance `control.r_s`, `control.r_obs` (m): more than the arena.
+    pub const MAX_SAFETY_M: f64 = 5.0;
+    /// Largest obstacle sphere spacing (m).
+    pub const MAX_SPACING_M: f64 = 1.0;
+    /// Longest warm-up `task.warmup_s` (s).
+    pub const MAX_WARMUP_S: f64 = 3600.0;
+    /// Range of `data.eps` and `data.psi` (dBm): received WiFi power lies in [-100, 0] dBm;
+    /// the margin admits offsets of a calibrated receiver.
+    pub const DB_RANGE: (f64, f64) = (-150.0, 50.0);
+    /// Largest GP active set `gp.budget` (the online GP's own bound; the site allows less).
+    pub const MAX_GP_BUDGET: usize = 20_000;
+    /// Largest coordinate of a start or task place (m); the world check then places it on the
+    /// map.
+    pub const MAX_COORD_M: f64 = 10_000.0;
+}
+
+impl Scenario {
+    /// Checks every parameter that needs no world: counts, finite and positive values, the
+    /// bounds of [`bounds`], eps and psi, the GP, barrier, prior and evaluation settings,
+    /// finite starts and task places, and starts at least R_s apart. The world checks (a start
+    /// inside an obstacle or outside the map, a disconnected start) are
+    /// `dcm_world::scenario::ScenarioExt::validate`'s, which call this first. Errors name the
+    /// scenario by its `name` and the offending key.
+    pub fn validate_params(&self) -> Result<(), ScenarioError> {
+        use bounds::*;
+        let bad = |key: &str, reason: String| Err(FileError::invalid(&self.name, key, reason));
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        if self.robots.is_empty() || self.robots.len() > MAX_ROBOTS {
+            return bad("robots", format!("need 1..={MAX_ROBOTS} robots"));
+        }
+        if self.steps == 0 || self.steps > MAX_STEPS {
+            return bad("steps", format!("must be in 1..={MAX_STEPS}"));
+        }
+        if !pos(self.dt) || self.dt > MAX_DT_S {
+            return bad(
+                "dt",
+                format!("must be in (0, {MAX_DT_S}] s, got {}", self.dt),
+            );
+        }
+        let c = &self.control;
+        for (key, v, max) in [
+            ("control.gamma", c.gamma, f64::MAX),
+            ("control.alpha", c.alpha, MAX_ALPHA_M_S),
+            ("control.r_s", c.r_s, MAX_SAFETY_M),
+            ("control.r_obs", c.r_obs, MAX_SAFETY_M),
+            ("control.qp.time_limit", c.qp.time_limit, f64::MAX),
+            ("control.qp.tol", c.qp.tol, f64::MAX),
+            ("task.gain", self.task.gain, f64::MAX),
+            ("mccst.range", self.mccst.range, f64::MAX),
+            ("obstacles.spacing", self.obstacles.spacing, MAX_SPACING_M),
+            ("gp.sigma_f", self.gp.sigma_f, f64::MAX),
+            ("gp.length", self.gp.length, f64::MAX),
+            ("gp.noise_var", self.gp.noise_var, f64::MAX),
+        ] {
+            if !pos(v) {
+                return bad(key, format!("must be a finite number > 0, got {v}"));
+            }
+            if v > max {
+                return bad(key, format!("{v} exceeds the bound {max}"));
+            }
+        }
+        if c.qp.max_iter == 0 {
+            return bad("control.qp.max_iter", "must be >= 1".into());
+        }
+        let w = self.task.warmup_s;
+        if !(w.is_finite() && (0.0..=MAX_WARMUP_S).contains(&w)) {
+            return bad(
+                "task.warmup_s",
+                format!("must be in [0, {MAX_WARMUP_S}] s, got {w}"),
+            );
+        }
+        if !(self.mccst.tolerance.is_finite() && self.mccst.tolerance >= 0.0) {
+            return bad("mccst.tolerance", "must be finite and >= 0".into());
+        }
+        let (lo, hi) = DB_RANGE;
+        for (key, v) in [("data.eps", self.data.eps), ("data.psi", self.data.psi)] {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return bad(
+                    key,
+                    format!("must be a finite number of dB in [{lo}, {hi}], got {v}"),
+                );
+            }
+        }
+        if self.data.psi > self.data.eps {
+            return bad(
+                "data.psi",
+                format!(
+                    "psi = {} dB is above eps = {} dB (readings between them would be learned as strong links that are not)",
+                    self.data.psi, self.data.eps
+                ),
+            );
+        }
+        self.data
+            .prior
+            .validate()
+            .or_else(|r| bad("data.prior", r.into()))?;
+        if self.gp.budget == 0 || self.gp.budget > MAX_GP_BUDGET {
+            return bad("gp.budget", format!("must be in 1..={MAX_GP_BUDGET}"));
+        }
+        if !(self.gp.merge_radius.is_finite() && self.gp.merge_radius >= 0.0) {
+            return bad("gp.merge_radius", "must be a finite number >= 0".into());
+        }
+        if self.gp.count_cap == 0 {
+            return bad("gp.count_cap", "must be >= 1".into());
+        }
+        self.barrier
+            .validate()
+            .or_else(|r| bad("barrier", r.into()))?;
+        self.evaluation
+            .validate()
+            .or_else(|r| bad("evaluation", r))?;
+        let starts = self.starts();
+        for (i, r) in self.robots.iter().enumerate() {
+            for (what, p) in [("start", r.start), ("goal", r.goal)] {
+                if !p.iter().all(|v| v.is_finite() && v.abs() <= MAX_COORD_M) {
+                    return bad(
+                        &format!("robots[{i}].{what}"),
+                        format!(
+                            "({}, {}) is not a finite position within {MAX_COORD_M} m of the origin",
+                            p[0], p[1]
+                        ),
+                    );
+                }
+            }
+            for (j, t) in starts.iter().enumerate().take(i) {
+                let d = (starts[i] - t).norm();
+                if d < c.r_s {
+                    return bad(
+                        &format!("robots[{i}].start"),
+                        format!(
+                            "{d:.3} m from robots[{j}].start, closer than R_s = {} m (control.r_s)",
+                            c.r_s
+                        ),
+                    );
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -194,5 +345,44 @@ goal = [-4.0, 3.8]
         let bad = MINIMAL.replace("name = \"t\"", "name = \"t\"\nmethod = \"magic\"");
         let e = Scenario::parse("t.toml", &bad).unwrap_err().to_string();
         assert!(e.contains("magic") || e.contains("method"), "{e}");
+    }
+
+    #[test]
+    fn validate_params_names_the_key() {
+        let ok = Scenario::parse("t.toml", MINIMAL).unwrap();
+        assert!(ok.validate_params().is_ok());
+        let two = format!("{MINIMAL}\n[[robots]]\nstart = [-2.6, 1.87]\ngoal = [-4.0, 3.0]\n");
+        let e = Scenario::parse("t.toml", &two)
+            .unwrap()
+            .validate_params()
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`robots[1].start`") && e.contains("R_s"), "{e}");
+        for (extra, key) in [
+            ("[data]\neps = nan\n", "data.eps"),
+            ("[data]\neps = -30.0\npsi = -20.0\n", "data.psi"),
+            ("dt = 5.0\n", "dt"),
+            ("[gp]\nbudget = 100000000000\n", "gp.budget"),
+            ("[control]\nalpha = 3.0\n", "control.alpha"),
+        ] {
+            let t = if extra.starts_with('[') {
+                format!("{MINIMAL}\n{extra}")
+            } else {
+                format!("{extra}{MINIMAL}")
+            };
+            let e = Scenario::parse("t.toml", &t)
+                .unwrap()
+                .validate_params()
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(&format!("`{key}`")), "{extra}: {e}");
+        }
+        let nan = MINIMAL.replace("start = [-2.6, 1.8]", "start = [nan, 1.8]");
+        let e = Scenario::parse("t.toml", &nan)
+            .unwrap()
+            .validate_params()
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`robots[0].start`"), "{e}");
     }
 }

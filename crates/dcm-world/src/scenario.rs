@@ -19,9 +19,15 @@ pub use dcm_params::{MccstParams, Method, Planner, TaskParams};
 
 /// The checks of a [`Scenario`] that need a world (the map and a ground truth).
 pub trait ScenarioExt {
-    /// Checks the parameters, and the starts and task places against the map and the truth.
-    /// The errors name the scenario by its `name` and the offending key.
+    /// Checks the parameters ([`Scenario::validate_params`]), and the starts and task places
+    /// against the map ([`ScenarioExt::validate_map`]) and the truth (the starts must be
+    /// strongly connected). The errors name the scenario by its `name` and the offending key.
     fn validate(&self, map: &OccupancyMap, truth: &dyn RssiField) -> Result<(), ScenarioError>;
+
+    /// The parameter checks and the map checks, for a site without an RSSI dataset (a real
+    /// lab: there is no truth to check connectivity against): every start inside the map, in
+    /// free space with clearance R_obs + spacing, every task place in free space.
+    fn validate_map(&self, map: &OccupancyMap) -> Result<(), ScenarioError>;
 }
 
 /// An out-of-range value of `s`, named by the scenario's `name`.
@@ -31,54 +37,36 @@ fn invalid(s: &Scenario, key: impl Into<String>, reason: impl Into<String>) -> S
 
 impl ScenarioExt for Scenario {
     fn validate(&self, map: &OccupancyMap, truth: &dyn RssiField) -> Result<(), ScenarioError> {
-        let c = &self.control;
-        let pos = |v: f64| v.is_finite() && v > 0.0;
-        if self.robots.is_empty() || self.robots.len() > MAX_ROBOTS {
+        self.validate_map(map)?;
+        if !strongly_connected(&self.starts(), truth, self.data.eps) {
             return Err(invalid(
                 self,
                 "robots",
-                format!("need 1..={MAX_ROBOTS} robots"),
+                format!(
+                    "the starts are not strongly connected under the {:?} truth (an edge needs R >= eps = {} dB both ways)",
+                    self.truth, self.data.eps
+                ),
             ));
         }
-        if !pos(self.dt) {
-            return Err(invalid(self, "dt", "must be > 0"));
-        }
-        for (k, v) in [
-            ("control.gamma", c.gamma),
-            ("control.alpha", c.alpha),
-            ("control.r_s", c.r_s),
-            ("control.r_obs", c.r_obs),
-            ("task.gain", self.task.gain),
-            ("mccst.range", self.mccst.range),
-            ("obstacles.spacing", self.obstacles.spacing),
-        ] {
-            if !pos(v) {
-                return Err(invalid(self, k, "must be a finite number > 0"));
-            }
-        }
-        if !(self.data.eps.is_finite()
-            && self.data.psi.is_finite()
-            && self.data.psi <= self.data.eps)
-        {
-            return Err(invalid(
-                self,
-                "data.psi",
-                "eps and psi must be finite with psi <= eps",
-            ));
-        }
-        dcm_core::gp::OnlineGp::new(self.gp, 1).map_err(|e| invalid(self, "gp", e.to_string()))?;
-        self.barrier
-            .validate()
-            .map_err(|r| invalid(self, "barrier", r))?;
-        self.evaluation
-            .validate()
-            .map_err(|r| invalid(self, "evaluation", r))?;
-        let starts = self.starts();
-        let goals = self.goals();
+        Ok(())
+    }
+
+    fn validate_map(&self, map: &OccupancyMap) -> Result<(), ScenarioError> {
+        self.validate_params()?;
         let need = self.obstacle_radius();
-        for (i, (s, g)) in starts.iter().zip(&goals).enumerate() {
-            if !s.iter().chain(g.iter()).all(|v| v.is_finite()) {
-                return Err(invalid(self, format!("robots[{i}]"), "non-finite position"));
+        let b = map.bounds();
+        for (i, (s, g)) in self.starts().iter().zip(&self.goals()).enumerate() {
+            for (what, p) in [("start", s), ("goal", g)] {
+                if !b.contains(*p) || map.state_at(*p).is_none() {
+                    return Err(invalid(
+                        self,
+                        format!("robots[{i}].{what}"),
+                        format!(
+                            "({:.2}, {:.2}) is outside the map [{:.2}, {:.2}] x [{:.2}, {:.2}]",
+                            p.x, p.y, b.min.x, b.max.x, b.min.y, b.max.y
+                        ),
+                    ));
+                }
             }
             if !map.is_free(*s) || map.clearance(*s) < need {
                 return Err(invalid(
@@ -99,28 +87,40 @@ impl ScenarioExt for Scenario {
                     format!("({:.2}, {:.2}) is not in the free space", g.x, g.y),
                 ));
             }
-            for (j, t) in starts.iter().enumerate().take(i) {
-                if (s - t).norm() < c.r_s {
-                    return Err(invalid(
-                        self,
-                        format!("robots[{i}].start"),
-                        format!("closer than R_s = {} m to robots[{j}].start", c.r_s),
-                    ));
-                }
-            }
-        }
-        if !strongly_connected(&starts, truth, self.data.eps) {
-            return Err(invalid(
-                self,
-                "robots",
-                format!(
-                    "the starts are not strongly connected under the {:?} truth (an edge needs R >= eps = {} dB both ways)",
-                    self.truth, self.data.eps
-                ),
-            ));
         }
         Ok(())
     }
+}
+
+/// What [`check_world_dir`] could check.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WorldCheck {
+    /// Parameters, map and the strong connectivity of the starts under the scenario's truth.
+    Full,
+    /// Parameters and map only: the folder has no RSSI dataset (a real lab).
+    MapOnly,
+}
+
+/// The one world check of a site's scenario: loads the map of `dir` (a folder without one is
+/// an error under the key `world`), and, when the folder also holds an RSSI dataset
+/// (`router_info.csv`), the scenario's ground truth, then runs [`ScenarioExt::validate`]
+/// (or [`ScenarioExt::validate_map`] without a dataset). Every daemon that reads a site
+/// calls this at start and on `--check-config` (through `dcm_config::Site::validate_world`).
+pub fn check_world_dir(s: &Scenario, dir: &std::path::Path) -> Result<WorldCheck, ScenarioError> {
+    let world_err = |e: crate::WorldError| {
+        FileError::invalid(dir.display().to_string(), "world", e.to_string())
+    };
+    let map = OccupancyMap::load_dir(dir).map_err(world_err)?;
+    if !dir.join("router_info.csv").is_file() {
+        s.validate_map(&map)?;
+        return Ok(WorldCheck::MapOnly);
+    }
+    // The parameters first: a bad scenario is reported without building a truth.
+    s.validate_map(&map)?;
+    let dataset = crate::RssiDataset::load(dir).map_err(world_err)?;
+    let truth = crate::build_truth(s.truth, &dataset, &map).map_err(world_err)?;
+    s.validate(&map, truth.as_ref())?;
+    Ok(WorldCheck::Full)
 }
 
 /// Adjacency of the TRUE strong-connectivity graph: i ~ j iff R(i->j) >= eps and

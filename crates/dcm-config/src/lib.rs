@@ -10,6 +10,10 @@
 
 #![warn(missing_docs)]
 
+mod gates;
+
+pub use gates::{GateCounts, Implausible, PoseGate};
+
 use dcm_params::{FileError, MAX_ROBOTS, Scenario, parse_toml, read_file};
 use serde::Deserialize;
 use std::net::SocketAddr;

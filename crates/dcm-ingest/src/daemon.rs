@@ -22,6 +22,7 @@ use dcm_msgs::{MAX_LINKS, ModelSnapshot, RobotStates, RssiBatch, monotonic_ns};
 use tracing::{debug, info, warn};
 
 use crate::error::IngestError;
+use crate::gate::{LiveGate, RecordGate, map_bounds};
 use crate::history::StampedPose;
 use crate::learner::{Learner, Verdict};
 use crate::pairing::{DEFAULT_PENDING_CAPACITY, PairedSample, Pairer, PairingConfig};
@@ -80,6 +81,7 @@ pub struct RunReport {
 
 /// The ingest process's state (its ports are not `Send`: build it on the thread that runs it).
 pub struct Ingest {
+    gate: LiveGate,
     pairer: Pairer,
     learner: Learner,
     log: SampleLog,
@@ -106,13 +108,30 @@ impl Ingest {
     pub fn start(site: &Site, opts: &RunOptions) -> Result<Ingest, IngestError> {
         let sc = &site.scenario;
         let cfg = &site.config;
-        let mut learner = Learner::new(sc.data, sc.gp)?;
+        // The gates need the map's bounds (the world folder was checked by the site).
+        let bounds = map_bounds(&dcm_world::OccupancyMap::load_dir(&cfg.world)?);
+        let projection = DriveParams::default().projection;
+        let mut learner = Learner::new(sc.data, sc.gp)?.with_gate(RecordGate::new(
+            &cfg.plausibility,
+            Some(bounds),
+            projection,
+        ));
+        let gate = LiveGate::new(&cfg.plausibility, cfg.robots.len(), Some(bounds));
         let t0 = Instant::now();
         let (log, load) = SampleLog::open(&cfg.state_dir, &sc.data, opts.discard_state, |r| {
             learner.replay(r);
         })?;
         learner.refresh();
         report_load(&load, &learner, t0.elapsed());
+        let dropped = learner.gated_replay();
+        if dropped.total() > 0 {
+            warn!(
+                "{}: {} logged record(s) failed the plausibility gates on replay and were not learned ({})",
+                load.path.display(),
+                dropped.total(),
+                dropped.describe()
+            );
+        }
         let pairing = PairingConfig {
             max_gap_ns: cfg.ingest.max_pairing_gap_ms.saturating_mul(1_000_000),
             pending_capacity: opts.pending_capacity,
@@ -148,6 +167,7 @@ impl Ingest {
         );
         let paired_cap = opts.max_samples_per_loop + MAX_LINKS + opts.pending_capacity;
         Ok(Ingest {
+            gate,
             pairer,
             learner,
             log,
@@ -195,6 +215,10 @@ impl Ingest {
             gp_len: self.learner.gp().len(),
             pending: self.pairer.pending_len(),
             log: *self.log.counters(),
+            gated_poses: *self.gate.pose_counts(),
+            gated_readings: *self.gate.reading_counts(),
+            gated_samples: *self.learner.gated_live(),
+            gated_replay: *self.learner.gated_replay(),
         }
     }
 
@@ -218,14 +242,19 @@ impl Ingest {
             states,
             pairer,
             counters,
+            gate,
             ..
         } = self;
+        let now = monotonic_ns();
         let r = states.drain(64, |msg| {
             counters.state_msgs += 1;
             if let Ok(robots) = msg.as_slice() {
                 for r in robots {
                     counters.state_entries += 1;
-                    pairer.push_pose(r.id, StampedPose::new(r.stamp_ns, r.x, r.y, r.theta));
+                    // Implausible poses are counted by the gate and never enter the history.
+                    if gate.pose(r.id, r.stamp_ns, r.x, r.y, now).is_ok() {
+                        pairer.push_pose(r.id, StampedPose::new(r.stamp_ns, r.x, r.y, r.theta));
+                    }
                 }
             }
         });
@@ -247,6 +276,7 @@ impl Ingest {
             paired,
             opts,
             last_rssi_seq,
+            gate,
             ..
         } = self;
         let t0 = Instant::now();
@@ -272,7 +302,10 @@ impl Ingest {
                     counters.samples_received += samples.len() as u64;
                     taken += samples.len();
                     for s in samples {
-                        pairer.offer(*s, now, paired);
+                        // Implausible readings are counted by the gate, never paired.
+                        if gate.reading(s, now).is_ok() {
+                            pairer.offer(*s, now, paired);
+                        }
                     }
                 }
             });
@@ -297,7 +330,7 @@ impl Ingest {
         for p in self.paired.drain(..) {
             match self.learner.ingest(&p, &mut self.log) {
                 Verdict::Learned | Verdict::GpFailed => learned += 1,
-                Verdict::BelowPsi | Verdict::Rejected => {}
+                Verdict::BelowPsi | Verdict::Rejected | Verdict::Implausible(_) => {}
             }
         }
         if self.learner.gp_errors() > errors_before

@@ -11,6 +11,9 @@ pub enum IngestError {
     /// The scenario's GP parameters are invalid.
     #[error("scenario GP parameters: {0}")]
     Gp(#[from] GpError),
+    /// The world's map could not be loaded (the pose gate needs its bounds).
+    #[error("world: {0}")]
+    World(#[from] dcm_world::WorldError),
     /// The sample log could not be opened, read or written.
     #[error("sample log: {0}")]
     Log(#[from] LogError),

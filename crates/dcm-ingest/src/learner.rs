@@ -8,9 +8,11 @@
 //! [`DataRule::offer`] path, so a restarted ingest rebuilds the same GP: the same records in
 //! the same order give the same inputs, labels and counts.
 
+use dcm_config::{GateCounts, Implausible};
 use dcm_core::data::{DataRule, DataRuleExt, IngestCounts};
 use dcm_core::gp::{GpError, GpParams, OnlineGp};
 
+use crate::gate::RecordGate;
 use crate::pairing::PairedSample;
 use crate::samplelog::{LogRecord, SampleLog};
 
@@ -43,6 +45,8 @@ pub enum Verdict {
     Rejected,
     /// Accepted and persisted, but the GP update failed numerically (counted).
     GpFailed,
+    /// Failed a plausibility gate ([`RecordGate`]): counted, neither logged nor learned.
+    Implausible(Implausible),
 }
 
 /// The data rule and the GP.
@@ -55,6 +59,9 @@ pub struct Learner {
     replayed: u64,
     gp_errors: u64,
     last_gp_error: Option<GpError>,
+    gate: Option<RecordGate>,
+    gated_live: GateCounts,
+    gated_replay: GateCounts,
 }
 
 impl Learner {
@@ -68,7 +75,27 @@ impl Learner {
             replayed: 0,
             gp_errors: 0,
             last_gp_error: None,
+            gate: None,
+            gated_live: GateCounts::default(),
+            gated_replay: GateCounts::default(),
         })
+    }
+
+    /// The same learner with a plausibility gate in front of the sink and the GP, live and
+    /// on replay.
+    pub fn with_gate(mut self, gate: RecordGate) -> Self {
+        self.gate = Some(gate);
+        self
+    }
+
+    /// Live samples the gate dropped (per receiving robot and reason).
+    pub fn gated_live(&self) -> &GateCounts {
+        &self.gated_live
+    }
+
+    /// Logged records the gate dropped on replay (per receiving robot and reason).
+    pub fn gated_replay(&self) -> &GateCounts {
+        &self.gated_replay
     }
 
     /// The data rule.
@@ -122,6 +149,10 @@ impl Learner {
             self.counts.rejected += 1;
             return Verdict::Rejected;
         }
+        if let Some(Err(why)) = self.gate.as_ref().map(|g| g.check(rec)) {
+            self.gated_live.count(rec.rx, why);
+            return Verdict::Implausible(why);
+        }
         if rec.rssi() < self.rule.psi {
             self.counts.below_psi += 1;
             return Verdict::BelowPsi;
@@ -130,8 +161,14 @@ impl Learner {
         self.apply(rec)
     }
 
-    /// Offers a logged record (start-up replay) through the same path as a live sample.
+    /// Offers a logged record (start-up replay) through the same path as a live sample; the
+    /// gate applies first (a forged or implausible record in an old log is counted and
+    /// skipped, not learned).
     pub fn replay(&mut self, rec: &LogRecord) -> Verdict {
+        if let Some(Err(why)) = self.gate.as_ref().map(|g| g.check(rec)) {
+            self.gated_replay.count(rec.rx, why);
+            return Verdict::Implausible(why);
+        }
         self.replayed += 1;
         self.apply(rec)
     }

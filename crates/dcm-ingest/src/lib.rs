@@ -11,6 +11,7 @@
 //! # Modules
 //! - [`history`]: per-robot pose ring buffers, interpolation (heading on the circle);
 //! - [`pairing`]: reading -> (x_i, x_j) at its stamp, pending queue, drop reasons (pure);
+//! - [`gate`]: plausibility gates of poses, readings and records (live and on replay);
 //! - [`learner`]: data rule + [`dcm_core::gp::OnlineGp`], replay through the same path;
 //! - [`samplelog`]: the crash-safe sample log (format below);
 //! - [`snapshot`]: filling the shared-memory model snapshot;
@@ -83,6 +84,7 @@
 pub mod cli;
 pub mod daemon;
 pub mod error;
+pub mod gate;
 pub mod history;
 pub mod learner;
 pub mod pairing;

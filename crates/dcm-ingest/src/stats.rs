@@ -3,6 +3,7 @@
 
 use std::fmt::Write as _;
 
+use dcm_config::GateCounts;
 use dcm_core::data::IngestCounts;
 
 use crate::pairing::{DropReason, PairingCounts};
@@ -65,6 +66,14 @@ pub struct IngestStats {
     pub pending: usize,
     /// Log writer.
     pub log: LogCounters,
+    /// Poses dropped by the plausibility gate, per robot and reason.
+    pub gated_poses: GateCounts,
+    /// RSSI readings dropped by the plausibility gate before pairing (per receiver, reason).
+    pub gated_readings: GateCounts,
+    /// Paired samples dropped by the record gate before the log and the GP.
+    pub gated_samples: GateCounts,
+    /// Logged records dropped by the record gate on replay.
+    pub gated_replay: GateCounts,
 }
 
 fn delta(a: u64, b: u64) -> u64 {
@@ -117,6 +126,21 @@ impl IngestStats {
             pub_avg_us,
             c.loop_.publish_max_ns / 1000,
         );
+        let gated = [
+            ("poses", &c.gated_poses, &p.gated_poses),
+            ("readings", &c.gated_readings, &p.gated_readings),
+            ("samples", &c.gated_samples, &p.gated_samples),
+        ];
+        for (what, cur, prev) in gated {
+            let d = cur.total().saturating_sub(prev.total());
+            if d > 0 {
+                let _ = write!(
+                    s,
+                    " | implausible {what} {d} (since start: {})",
+                    cur.describe()
+                );
+            }
+        }
         let problems = delta(c.loop_.msgs_rejected, p.loop_.msgs_rejected)
             + delta(c.loop_.batches_lost, p.loop_.batches_lost)
             + delta(c.loop_.ipc_errors, p.loop_.ipc_errors)

@@ -51,6 +51,9 @@ impl Stack {
         text.push_str(
             "[ingest]\npublish_hz = 20.0\nmax_pairing_gap_ms = 100\npose_history = 256\n",
         );
+        // The fake bridge stamps its data 10 s in the past (so every stamp is older than
+        // "now"): let the age gate admit it.
+        text.push_str("[plausibility]\nmax_reading_age_ms = 60000\n");
         let site_path = dir.path().join("site.toml");
         std::fs::write(&site_path, text).expect("write site");
         Stack {

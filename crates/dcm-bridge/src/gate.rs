@@ -9,9 +9,21 @@
 //! period). The other half is the validity written into each Command packet: it never exceeds
 //! the time left until the message expires, so a robot whose Stop packet is lost still stops
 //! by its own watchdog at the same instant.
+//!
+//! The telemetry gate ([`TelemetryGate`], [`GatedPoses`]): the `[plausibility]` rules of the
+//! site (`dcm_config::PoseGate`, shared with ingest) applied before a pose or an RSSI reading
+//! is published to shared memory: a pose that is non-finite, stamped in the future or too
+//! old, or further from the robot's last accepted pose than the Khepera IV's top speed
+//! allows (plus the stated margin and slack), and an RSSI outside
+//! `[rssi_min_dbm, rssi_max_dbm]`, are dropped and counted per robot and reason. The bridge
+//! has no map (it links no world code), so "off the map" is ingest's gate.
 
-use dcm_msgs::{CommandMode, Message, WheelCommand, WheelCommands, command_flags};
-use dcm_wire::StopReason;
+use dcm_config::{GateCounts, Implausible, PlausibilityConfig, PoseGate};
+use dcm_msgs::{CommandMode, Message, RssiSample, WheelCommand, WheelCommands, command_flags};
+use dcm_robot_model::{KheperaIv, RobotModel};
+use dcm_wire::{StopReason, Telemetry};
+
+use crate::pose::{Pose, PoseSource};
 
 /// Stamps further than this in the future make a message invalid. Publisher and bridge share
 /// `CLOCK_MONOTONIC`, and the bridge reads the clock after polling, so a correct stamp is never
@@ -240,6 +252,114 @@ impl CommandGate {
             },
             Err(_) => GateDecision::StopAll(StopCause::Invalid),
         }
+    }
+}
+
+/// The bridge's plausibility gate of poses and RSSI readings (see the module docs).
+#[derive(Debug, Clone)]
+pub struct TelemetryGate {
+    poses: PoseGate,
+    cfg: PlausibilityConfig,
+    readings: GateCounts,
+}
+
+impl TelemetryGate {
+    /// A gate for robots `0..n` with the site's `[plausibility]` settings and the Khepera
+    /// IV's top speed.
+    pub fn new(cfg: &PlausibilityConfig, n: usize) -> Self {
+        Self {
+            poses: PoseGate::new(cfg, n, KheperaIv.max_wheel_speed_m_s(), None),
+            cfg: cfg.clone(),
+            readings: GateCounts::default(),
+        }
+    }
+
+    /// Judges robot `id`'s pose received at `rx_time_ns`; rejected poses are counted.
+    pub fn pose(&mut self, id: u16, pose: &Pose, rx_time_ns: u64) -> Result<(), Implausible> {
+        if !pose.theta.is_finite() {
+            return Err(Implausible::NonFinite);
+        }
+        self.poses
+            .check(id, pose.stamp_ns, pose.x, pose.y, rx_time_ns)
+    }
+
+    /// Judges one RSSI sample at `now_ns`; rejected readings are counted under the reporting
+    /// robot (`rx`).
+    pub fn reading(&mut self, s: &RssiSample, now_ns: u64) -> Result<(), Implausible> {
+        let r = self
+            .cfg
+            .check_rssi(f64::from(s.rssi_db))
+            .and_then(|()| self.cfg.check_stamp(s.stamp_ns, now_ns));
+        if let Err(why) = r {
+            self.readings.count(s.rx, why);
+        }
+        r
+    }
+
+    /// Poses dropped, per robot and reason.
+    pub fn pose_counts(&self) -> &GateCounts {
+        self.poses.counts()
+    }
+
+    /// Readings dropped, per reporting robot and reason.
+    pub fn reading_counts(&self) -> &GateCounts {
+        &self.readings
+    }
+}
+
+/// A [`PoseSource`] whose poses pass the [`TelemetryGate`] first: an implausible pose never
+/// replaces the robot's last plausible one (which then ages into STALE as usual).
+#[derive(Debug, Clone)]
+pub struct GatedPoses<P> {
+    inner: P,
+    gate: TelemetryGate,
+}
+
+impl<P: PoseSource> GatedPoses<P> {
+    /// Gates `inner` with `gate`.
+    pub fn new(inner: P, gate: TelemetryGate) -> Self {
+        Self { inner, gate }
+    }
+
+    /// The gate (its counters).
+    pub fn gate(&self) -> &TelemetryGate {
+        &self.gate
+    }
+}
+
+impl<P: PoseSource> PoseSource for GatedPoses<P> {
+    fn update(&mut self, robot: u16, telemetry: &Telemetry, rx_time_ns: u64) {
+        let pose = Pose {
+            x: f64::from(telemetry.x_m),
+            y: f64::from(telemetry.y_m),
+            theta: f64::from(telemetry.theta_rad),
+            stamp_ns: rx_time_ns,
+        };
+        match self.gate.pose(robot, &pose, rx_time_ns) {
+            Ok(()) => self.inner.update(robot, telemetry, rx_time_ns),
+            Err(why) => {
+                let n = self.gate.pose_counts().get(robot, why);
+                // The first drop of each kind per robot, then every 1000th (all are counted).
+                if n == 1 || n.is_multiple_of(1000) {
+                    tracing::warn!(
+                        robot,
+                        reason = why.as_str(),
+                        count = n,
+                        x = pose.x,
+                        y = pose.y,
+                        "implausible pose dropped"
+                    );
+                }
+            }
+        }
+    }
+
+    fn pose(&self, robot: u16) -> Option<Pose> {
+        self.inner.pose(robot)
+    }
+
+    fn poll(&mut self, now_ns: u64) {
+        self.inner.poll(now_ns);
     }
 }
 
@@ -491,6 +611,95 @@ mod tests {
     fn cause_indices_match_all() {
         for (i, c) in StopCause::ALL.iter().enumerate() {
             assert_eq!(c.index(), i, "{c:?}");
+        }
+    }
+
+    mod telemetry {
+        use super::super::*;
+        use crate::pose::TelemetryPose;
+        use proptest::prelude::*;
+
+        const MS: u64 = 1_000_000;
+
+        fn tele(x: f32, y: f32) -> Telemetry {
+            Telemetry {
+                x_m: x,
+                y_m: y,
+                theta_rad: 0.1,
+                ..Telemetry::default()
+            }
+        }
+
+        #[test]
+        fn implausible_poses_never_replace_the_last_plausible_one() {
+            let gate = TelemetryGate::new(&PlausibilityConfig::default(), 3);
+            let mut p = GatedPoses::new(TelemetryPose::new(), gate);
+            let t0 = 10_000 * MS;
+            p.update(1, &tele(-2.0, 1.0), t0);
+            // 50 ms later, 5 m away: 100 m/s.
+            p.update(1, &tele(3.0, 1.0), t0 + 50 * MS);
+            assert_eq!(p.pose(1).map(|q| q.x), Some(-2.0));
+            // 50 ms later, 6 cm: fine.
+            p.update(1, &tele(-2.0, 1.06), t0 + 100 * MS);
+            assert_eq!(p.pose(1).map(|q| q.stamp_ns), Some(t0 + 100 * MS));
+            assert_eq!(p.gate().pose_counts().get(1, Implausible::Jump), 1);
+            assert_eq!(p.gate().pose_counts().total(), 1);
+        }
+
+        #[test]
+        fn the_measured_rssi_attack_is_dropped() {
+            let mut g = TelemetryGate::new(&PlausibilityConfig::default(), 3);
+            let now = 10_000 * MS;
+            let s = |rssi_db: f32, stamp_ns: u64| RssiSample {
+                tx: 0,
+                rx: 2,
+                rssi_db,
+                stamp_ns,
+            };
+            assert_eq!(g.reading(&s(3276.7, now), now), Err(Implausible::RssiRange));
+            assert_eq!(
+                g.reading(&s(-3276.8, now), now),
+                Err(Implausible::RssiRange)
+            );
+            assert_eq!(g.reading(&s(-45.0, now), now), Ok(()));
+            assert_eq!(
+                g.reading(&s(-45.0, now + 200 * MS), now),
+                Err(Implausible::Future)
+            );
+            assert_eq!(
+                g.reading(&s(-45.0, now - 3000 * MS), now),
+                Err(Implausible::TooOld)
+            );
+            assert_eq!(g.reading_counts().get(2, Implausible::RssiRange), 2);
+            assert_eq!(g.reading_counts().total(), 4);
+        }
+
+        proptest! {
+            #[test]
+            fn every_wire_rssi_is_judged_by_the_range(ddbm in i16::MIN..=i16::MAX) {
+                let mut g = TelemetryGate::new(&PlausibilityConfig::default(), 2);
+                let rssi_db = f32::from(ddbm) / 10.0;
+                let s = RssiSample { tx: 0, rx: 1, rssi_db, stamp_ns: 5 * MS };
+                let ok = g.reading(&s, 5 * MS).is_ok();
+                prop_assert_eq!(ok, (-1000..=0).contains(&ddbm));
+                prop_assert_eq!(g.reading_counts().total(), u64::from(!ok));
+            }
+
+            #[test]
+            fn a_pose_within_the_top_speed_is_accepted(
+                dx in -1.0f64..1.0, dy in -1.0f64..1.0, dt_ms in 1u64..2000,
+            ) {
+                let c = PlausibilityConfig::default();
+                let mut g = TelemetryGate::new(&c, 1);
+                let t0 = 100_000 * MS;
+                let p0 = Pose { x: -2.0, y: 1.0, theta: 0.0, stamp_ns: t0 };
+                prop_assert!(g.pose(0, &p0, t0).is_ok());
+                let t1 = t0 + dt_ms * MS;
+                let p1 = Pose { x: -2.0 + dx, y: 1.0 + dy, theta: 0.0, stamp_ns: t1 };
+                let d = dx.hypot(dy);
+                let allowed = c.max_jump_m(KheperaIv.max_wheel_speed_m_s(), dt_ms * MS);
+                prop_assert_eq!(g.pose(0, &p1, t1).is_ok(), d <= allowed);
+            }
         }
     }
 }

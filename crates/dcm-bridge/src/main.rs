@@ -5,7 +5,9 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use dcm_bridge::{Bridge, BridgeSettings, DaemonLifecycle};
+use dcm_bridge::gate::{GatedPoses, TelemetryGate};
+use dcm_bridge::{Bridge, BridgeSettings, DaemonLifecycle, TelemetryPose};
+use dcm_config::Site;
 
 /// The dcm bridge: talks UDP to the robots, shared memory to the controller and ingest.
 #[derive(Debug, Parser)]
@@ -20,7 +22,11 @@ struct Args {
 }
 
 fn run(args: &Args) -> Result<()> {
-    let settings = BridgeSettings::load(&args.site)
+    // The one validator (dcm-config: every site key and the scenario's parameters; the bridge
+    // links no world code, so the map and truth checks are the controller's and ingest's).
+    let site = Site::load(&args.site)
+        .with_context(|| format!("loading the site file {}", args.site.display()))?;
+    let settings = BridgeSettings::from_site(&site)
         .with_context(|| format!("loading the site file {}", args.site.display()))?;
     if args.check_config {
         println!("dcm-bridge: config OK: {}", settings.summary());
@@ -28,7 +34,10 @@ fn run(args: &Args) -> Result<()> {
     }
     // Signals first: a SIGTERM during start-up still ends in Stops to every robot.
     let mut life = DaemonLifecycle::install().context("installing signal handlers")?;
-    let mut bridge = Bridge::start(settings).context("starting the bridge")?;
+    // Poses pass the plausibility gate before they are published.
+    let gate = TelemetryGate::new(&site.config.plausibility, site.config.robots.len());
+    let poses = GatedPoses::new(TelemetryPose::new(), gate);
+    let mut bridge = Bridge::with_pose_source(settings, poses).context("starting the bridge")?;
     bridge.run(&mut life).context("running the bridge")?;
     Ok(())
 }

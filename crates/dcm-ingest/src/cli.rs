@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use clap::Parser;
+use clap::{Parser, Subcommand};
 
 /// The dcm learner: pairs RSSI readings with robot poses, learns the GP connectivity model,
 /// keeps every accepted sample in `<state_dir>/samples.log` and publishes the model.
@@ -19,6 +19,48 @@ pub struct Args {
     /// to start.
     #[arg(long)]
     pub discard_state: bool,
+    /// A maintenance command instead of running the daemon.
+    #[command(subcommand)]
+    pub command: Option<Command>,
+}
+
+/// Maintenance commands (run with the daemon stopped: it holds the log open).
+#[derive(Debug, Clone, PartialEq, Eq, Subcommand)]
+pub enum Command {
+    /// Removes samples from `<state_dir>/samples.log`: those a robot sent or received, and/or
+    /// those stamped in [from_ns, to_ns). Rewrites the log atomically (temp file + rename)
+    /// and prints how many records were removed.
+    Prune {
+        /// Remove the samples robot ROBOT transmitted or received.
+        #[arg(long)]
+        robot: Option<u16>,
+        /// Remove samples stamped at or after this (reading stamp, ns); with --robot: both.
+        #[arg(long)]
+        from_ns: Option<u64>,
+        /// Remove samples stamped before this (reading stamp, ns).
+        #[arg(long)]
+        to_ns: Option<u64>,
+    },
+}
+
+impl Command {
+    /// For `prune`: true when a record with these fields is to be removed. `None` when no
+    /// filter was given (prune refuses to remove everything by accident).
+    pub fn prune_filter(&self) -> Option<impl Fn(u16, u16, u64) -> bool + use<>> {
+        let Command::Prune {
+            robot,
+            from_ns,
+            to_ns,
+        } = *self;
+        if robot.is_none() && from_ns.is_none() && to_ns.is_none() {
+            return None;
+        }
+        Some(move |tx: u16, rx: u16, stamp: u64| {
+            robot.is_none_or(|r| tx == r || rx == r)
+                && from_ns.is_none_or(|f| stamp >= f)
+                && to_ns.is_none_or(|t| stamp < t)
+        })
+    }
 }
 
 #[cfg(test)]
@@ -41,5 +83,27 @@ mod tests {
         assert_eq!(a.site, PathBuf::from("/x/s.toml"));
         assert!(a.check_config && a.discard_state);
         assert!(Args::try_parse_from(["dcm-ingest", "--bogus"]).is_err());
+    }
+
+    #[test]
+    fn prune_filters() {
+        let a = Args::try_parse_from(["dcm-ingest", "prune", "--robot", "3"]).unwrap();
+        let f = a.command.unwrap().prune_filter().unwrap();
+        assert!(f(3, 0, 5) && f(1, 3, 5) && !f(1, 2, 5));
+        let a = Args::try_parse_from([
+            "dcm-ingest",
+            "prune",
+            "--robot",
+            "3",
+            "--from-ns",
+            "10",
+            "--to-ns",
+            "20",
+        ])
+        .unwrap();
+        let f = a.command.unwrap().prune_filter().unwrap();
+        assert!(f(3, 0, 10) && f(3, 0, 19) && !f(3, 0, 20) && !f(3, 0, 9) && !f(0, 1, 15));
+        let a = Args::try_parse_from(["dcm-ingest", "prune"]).unwrap();
+        assert!(a.command.unwrap().prune_filter().is_none());
     }
 }

@@ -122,6 +122,8 @@ impl Ingest {
             learner.replay(r);
         })?;
         learner.refresh();
+        let mut log = log;
+        log.set_max_bytes(Some(cfg.ingest.max_log_mb.saturating_mul(1 << 20)));
         report_load(&load, &learner, t0.elapsed());
         let dropped = learner.gated_replay();
         if dropped.total() > 0 {
@@ -389,7 +391,18 @@ impl Ingest {
 
     /// Flushes the log if due; errors are counted and reported.
     pub fn flush_log_if_due(&mut self) {
-        if let Err(e) = self.log.flush_if_due(self.opts.flush_every) {
+        let before = *self.log.counters();
+        let r = self.log.flush_if_due(self.opts.flush_every);
+        let after = *self.log.counters();
+        if after.compactions > before.compactions {
+            info!(
+                removed = after.compacted - before.compacted,
+                removed_total = after.compacted,
+                bytes = self.log.good_len(),
+                "sample log reached ingest.max_log_mb: compacted, oldest records removed"
+            );
+        }
+        if let Err(e) = r {
             self.counters.log_errors += 1;
             if self.log_warn.allow() {
                 warn!(

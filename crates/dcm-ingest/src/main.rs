@@ -10,8 +10,9 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use dcm_config::Site;
 use dcm_daemon::DaemonLifecycle;
-use dcm_ingest::cli::Args;
+use dcm_ingest::cli::{Args, Command};
 use dcm_ingest::learner::Learner;
+use dcm_ingest::samplelog::{LOG_FILE, rewrite};
 use dcm_ingest::{RunOptions, run};
 
 fn main() -> ExitCode {
@@ -21,6 +22,9 @@ fn main() -> ExitCode {
 
 fn real_main(args: &Args) -> Result<()> {
     let site = Site::load(&args.site).with_context(|| "loading the site".to_string())?;
+    if let Some(cmd) = &args.command {
+        return prune(&site, cmd);
+    }
     // The world half of the one validator (the same as dcm-controller's and dcm-fleet's).
     site.validate_world(dcm_world::scenario::check_world_dir)
         .with_context(|| "checking the site against its world".to_string())?;
@@ -49,5 +53,30 @@ fn real_main(args: &Args) -> Result<()> {
         ..RunOptions::default()
     };
     run(&site, &opts, &mut life)?;
+    Ok(())
+}
+
+/// `dcm-ingest prune`: removes the matching records from the sample log (atomically).
+fn prune(site: &Site, cmd: &Command) -> Result<()> {
+    let Some(matches) = cmd.prune_filter() else {
+        anyhow::bail!(
+            "prune: give --robot, --from-ns and/or --to-ns (refusing to remove every sample)"
+        );
+    };
+    let path = site.config.state_dir.join(LOG_FILE);
+    let rep = rewrite(&path, |_, r| !matches(r.tx, r.rx, r.stamp_ns), &[])
+        .with_context(|| format!("pruning {}", path.display()))?;
+    println!(
+        "{}: removed {} of {} records, kept {}{}",
+        path.display(),
+        rep.removed,
+        rep.read,
+        rep.kept,
+        if rep.corrupt > 0 {
+            format!(" ({} damaged records were not copied)", rep.corrupt)
+        } else {
+            String::new()
+        }
+    );
     Ok(())
 }

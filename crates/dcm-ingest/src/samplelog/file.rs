@@ -114,6 +114,10 @@ pub struct LogCounters {
     pub flushes: u64,
     /// Successful fsyncs.
     pub syncs: u64,
+    /// Compactions (the log reached `ingest.max_log_mb`).
+    pub compactions: u64,
+    /// Records removed by compaction, oldest first (each one counted; none silently).
+    pub compacted: u64,
 }
 
 /// The open log (see the module docs).
@@ -127,6 +131,86 @@ pub struct SampleLog {
     good_len: u64,
     last_flush: Instant,
     counters: LogCounters,
+    /// Most bytes of the file (`ingest.max_log_mb`); `None`: unbounded.
+    max_bytes: Option<u64>,
+}
+
+/// What a [`rewrite`] did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RewriteReport {
+    /// Valid records read.
+    pub read: u64,
+    /// Records written to the new file.
+    pub kept: u64,
+    /// Records removed.
+    pub removed: u64,
+    /// Damaged records of the old file (not copied).
+    pub corrupt: u64,
+    /// Bytes of the new file.
+    pub bytes: u64,
+}
+
+/// Rewrites the log at `path` keeping the valid records for which `keep(index, record)` is
+/// true (index: position among the valid records, oldest 0) and appending `extra` (encoded
+/// records), atomically: the new log is written to `<path>.tmp`, fsynced and renamed over the
+/// old one, so a crash leaves either the old or the new file. The header is kept as is and
+/// must be valid.
+pub fn rewrite(
+    path: &Path,
+    mut keep: impl FnMut(u64, &LogRecord) -> bool,
+    extra: &[u8],
+) -> Result<RewriteReport, LogError> {
+    let io = |op: &'static str| {
+        let path = path.to_path_buf();
+        move |source| LogError::Io { path, op, source }
+    };
+    let mut old = File::open(path).map_err(io("open"))?;
+    let mut hb = [0u8; HEADER_LEN];
+    old.read_exact(&mut hb).map_err(io("read header"))?;
+    LogHeader::decode(&hb).map_err(|reason| LogError::BadHeader {
+        path: path.to_path_buf(),
+        reason,
+    })?;
+    let tmp = path.with_extension("log.tmp");
+    let mut out = io::BufWriter::with_capacity(
+        1 << 20,
+        File::create(&tmp).map_err(io("create the rewrite"))?,
+    );
+    let mut rep = RewriteReport::default();
+    let mut werr: Option<io::Error> = None;
+    out.write_all(&hb).map_err(io("write the rewrite"))?;
+    let scanned = scan(&old, |r| {
+        let i = rep.read;
+        rep.read += 1;
+        if keep(i, r) {
+            rep.kept += 1;
+            if werr.is_none()
+                && let Err(e) = out.write_all(&r.encode())
+            {
+                werr = Some(e);
+            }
+        } else {
+            rep.removed += 1;
+        }
+    })
+    .map_err(io("read records"))?;
+    if let Some(e) = werr {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(io("write the rewrite")(e));
+    }
+    rep.corrupt = scanned.corrupt_records + scanned.corrupt_tail_records();
+    out.write_all(extra).map_err(io("write the rewrite"))?;
+    let file = out
+        .into_inner()
+        .map_err(|e| io("write the rewrite")(e.into_error()))?;
+    file.sync_all().map_err(io("fsync the rewrite"))?;
+    rep.bytes = file.metadata().map_err(io("stat"))?.len();
+    drop(file);
+    std::fs::rename(&tmp, path).map_err(io("rename the rewrite"))?;
+    if let Some(dir) = path.parent() {
+        sync_dir(dir);
+    }
+    Ok(rep)
 }
 
 impl SampleLog {
@@ -213,6 +297,7 @@ impl SampleLog {
                 good_len,
                 last_flush: Instant::now(),
                 counters: LogCounters::default(),
+                max_bytes: None,
             },
             report,
         ))
@@ -249,12 +334,77 @@ impl SampleLog {
         self.buf.extend_from_slice(&rec.encode());
     }
 
+    /// Bounds the file to `max_bytes` (`ingest.max_log_mb`): when a flush would pass it, the
+    /// log is compacted to at most half of it, oldest records first ([`SampleLog::compact`]).
+    pub fn set_max_bytes(&mut self, max_bytes: Option<u64>) {
+        self.max_bytes = max_bytes.map(|m| m.max((HEADER_LEN + 2 * RECORD_LEN) as u64));
+    }
+
+    /// Rewrites the log (atomically) with only the newest records, buffered ones included,
+    /// that fit in `target` bytes; every removed record is counted in
+    /// [`LogCounters::compacted`]. The GP in memory is not touched: it keeps what it learned;
+    /// a restart replays the newest records (the GP's active set is far smaller than the
+    /// bound and evicts the least recently used points, so it forgets the oldest first too).
+    pub fn compact(&mut self, target: u64) -> Result<(), LogError> {
+        let rl = RECORD_LEN as u64;
+        let keep_total = target.saturating_sub(HEADER_LEN as u64) / rl;
+        let buffered = (self.buf.len() / RECORD_LEN) as u64;
+        let drop_buf = buffered.saturating_sub(keep_total);
+        let file_records = self.good_len.saturating_sub(HEADER_LEN as u64) / rl;
+        let file_keep = keep_total.saturating_sub(buffered).min(file_records);
+        // Records at the end of the file are whole (the writer only appends whole records);
+        // count the valid ones first so "the newest file_keep" is exact even after damage.
+        let mut valid = 0u64;
+        self.file
+            .seek(SeekFrom::Start(HEADER_LEN as u64))
+            .map_err(|source| LogError::Io {
+                path: self.path.clone(),
+                op: "seek",
+                source,
+            })?;
+        scan(&self.file, |_| valid += 1).map_err(|source| LogError::Io {
+            path: self.path.clone(),
+            op: "read records",
+            source,
+        })?;
+        let first = valid.saturating_sub(file_keep);
+        let extra_from = (drop_buf as usize) * RECORD_LEN;
+        let extra = self.buf.get(extra_from..).unwrap_or(&[]);
+        let rep = rewrite(&self.path, |i, _| i >= first, extra)?;
+        let file = open_rw(&self.path).map_err(|source| LogError::Io {
+            path: self.path.clone(),
+            op: "reopen after compaction",
+            source,
+        })?;
+        self.file = file;
+        self.good_len = rep.bytes;
+        self.file
+            .seek(SeekFrom::Start(self.good_len))
+            .map_err(|source| LogError::Io {
+                path: self.path.clone(),
+                op: "seek",
+                source,
+            })?;
+        self.counters.written += buffered - drop_buf;
+        self.counters.compacted += rep.removed + drop_buf;
+        self.counters.compactions += 1;
+        self.counters.flushes += 1;
+        self.buf.clear();
+        Ok(())
+    }
+
     /// Writes the buffered records. On failure the file is cut back to the last complete
-    /// record and the records stay buffered for the next attempt.
+    /// record and the records stay buffered for the next attempt. A flush that would pass
+    /// the bound ([`SampleLog::set_max_bytes`]) compacts the log instead.
     pub fn flush(&mut self) -> Result<(), LogError> {
         self.last_flush = Instant::now();
         if self.buf.is_empty() {
             return Ok(());
+        }
+        if let Some(max) = self.max_bytes
+            && self.good_len + self.buf.len() as u64 > max
+        {
+            return self.compact(max / 2);
         }
         let result = self
             .file

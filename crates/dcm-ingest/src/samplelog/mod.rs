@@ -5,7 +5,10 @@ mod file;
 mod format;
 mod scan;
 
-pub use file::{LOG_FILE, LoadReport, LogCounters, LogError, MAX_BUFFERED_RECORDS, SampleLog};
+pub use file::{
+    LOG_FILE, LoadReport, LogCounters, LogError, MAX_BUFFERED_RECORDS, RewriteReport, SampleLog,
+    rewrite,
+};
 pub use format::{
     FILE_MAGIC, FORMAT_VERSION, HEADER_LEN, HeaderError, LogHeader, LogRecord, RECORD_LEN,
     RECORD_TAG,

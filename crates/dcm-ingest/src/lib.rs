@@ -70,8 +70,18 @@
 //! - bytes after the last valid record (a truncated record after a crash, or a damaged end)
 //!   are reported and cut off, so new records follow the last good one.
 //!
+//! - every record replayed passes the plausibility gates first ([`gate::RecordGate`]: RSSI in
+//!   `[plausibility] rssi_min_dbm..=rssi_max_dbm`, both positions on the map); a record that
+//!   fails (a forged or corrupted-but-CRC-valid record of an old log) is counted per robot and
+//!   reason and not learned;
+//! - the file is bounded by `ingest.max_log_mb`: a flush that would pass it compacts the log
+//!   instead (atomic rewrite, temp file + rename, keeping the newest records that fit in half
+//!   the bound); every removed record is counted ([`samplelog::LogCounters::compacted`]);
+//! - `dcm-ingest prune` removes a robot's or a time range's records the same atomic way.
+//!
 //! `samples_total` in the snapshot is the number of samples the GP learned from, replay
-//! included (= records in the log, all runs).
+//! included (= records in the log, all runs, less the records compacted, pruned or dropped by
+//! the gates on replay).
 //!
 //! # Counters
 //! See [`stats::IngestStats`]: samples received, paired (immediately / after a hold / with

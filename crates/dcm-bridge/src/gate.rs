@@ -11,12 +11,14 @@
 //! by its own watchdog at the same instant.
 //!
 //! The telemetry gate ([`TelemetryGate`], [`GatedPoses`]): the `[plausibility]` rules of the
-//! site (`dcm_config::PoseGate`, shared with ingest) applied before a pose or an RSSI reading
-//! is published to shared memory: a pose that is non-finite, stamped in the future or too
-//! old, or further from the robot's last accepted pose than the Khepera IV's top speed
-//! allows (plus the stated margin and slack), and an RSSI outside
-//! `[rssi_min_dbm, rssi_max_dbm]`, are dropped and counted per robot and reason. The bridge
-//! has no map (it links no world code), so "off the map" is ingest's gate.
+//! site (`dcm_config::PoseGate`, shared with ingest) applied before a pose is published to
+//! shared memory: a pose that is non-finite, stamped in the future or too old, or further
+//! from the robot's last accepted pose than the Khepera IV's top speed allows (plus the
+//! stated margin and slack) is dropped and counted per robot and reason. The bridge has no
+//! map (it links no world code), so "off the map" is ingest's gate.
+//! [`TelemetryGate::reading`] applies the RSSI range and stamp rules to a reading; the
+//! bridge's RSSI forwarding does not call it yet, so every reading is gated by ingest (the
+//! same rules, `dcm_ingest::gate`) before it is paired, logged or learned.
 
 use dcm_config::{GateCounts, Implausible, PlausibilityConfig, PoseGate};
 use dcm_msgs::{CommandMode, Message, RssiSample, WheelCommand, WheelCommands, command_flags};

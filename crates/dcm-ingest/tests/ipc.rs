@@ -107,7 +107,9 @@ fn learns_from_published_readings_and_a_restart_publishes_the_same_model() {
 
 #[test]
 fn readings_ahead_of_the_poses_wait_for_them() {
-    let stack = Stack::new("ingest-hold");
+    // This test stamps its data up to 150 ms ahead of "now" (below), so the site admits
+    // stamps up to 1 s in the future (the bound); the future gate itself is tested in gates.rs.
+    let stack = Stack::with_plausibility("ingest-hold", "max_future_ms = 1000\n");
     let site = stack.site();
     let ctl = DcmNode::new("test-controller", &stack.prefix).unwrap();
     let mut latest = ctl.latest::<ModelSnapshot>().unwrap();

@@ -32,6 +32,11 @@ pub struct Stack {
 
 impl Stack {
     pub fn new(tag: &str) -> Stack {
+        Stack::with_plausibility(tag, "")
+    }
+
+    /// A stack whose site's `[plausibility]` table also holds `extra` (TOML lines).
+    pub fn with_plausibility(tag: &str, extra: &str) -> Stack {
         let dir = tempfile::tempdir().expect("tempdir");
         let prefix = unique_prefix(tag);
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
@@ -53,7 +58,9 @@ impl Stack {
         );
         // The fake bridge stamps its data 10 s in the past (so every stamp is older than
         // "now"): let the age gate admit it.
-        text.push_str("[plausibility]\nmax_reading_age_ms = 60000\n");
+        text.push_str(&format!(
+            "[plausibility]\nmax_reading_age_ms = 60000\n{extra}"
+        ));
         let site_path = dir.path().join("site.toml");
         std::fs::write(&site_path, text).expect("write site");
         Stack {

@@ -163,6 +163,7 @@ pub fn setup(env: &Env, team: &Team, max_gp_points: usize) -> ControllerSetup {
             deadline_ns: u64::MAX / 4,
             max_state_age_ns: u64::MAX / 4,
             command_validity_ms: 250,
+            command_latency_ns: 0,
             reading_max_age_ns: 1_000_000_000,
             reading_future_ns: 100_000_000,
         },

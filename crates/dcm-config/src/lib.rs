@@ -69,6 +69,11 @@ pub struct ControllerConfig {
     pub max_state_age_ms: u64,
     /// Validity of the published commands (ms).
     pub command_validity_ms: u32,
+    /// Worst-case time (ms) from a command's publication until the wheels act on it (the
+    /// bridge, the network and the robot's own loop). With the age of the oldest state the
+    /// tick used, it is the latency the safety rows are inflated by (R_s + 2 alpha tau,
+    /// R_obs + alpha tau; `dcm_core::step`), so D_min >= R_s holds on the true positions.
+    pub command_latency_ms: u64,
     /// SCHED_FIFO priority of the loop thread (1..=99; 0: a normal thread). Needs
     /// CAP_SYS_NICE or an RLIMIT_RTPRIO this high; refused, the loop runs normally and says so.
     pub realtime_priority: u8,
@@ -86,6 +91,7 @@ impl Default for ControllerConfig {
             deadline_ms: 40.0,
             max_state_age_ms: 200,
             command_validity_ms: 250,
+            command_latency_ms: 50,
             realtime_priority: 0,
             lock_memory: false,
         }
@@ -391,6 +397,12 @@ impl Site {
             c.controller.max_state_age_ms,
             1,
             MAX_STATE_AGE_MS,
+        )?;
+        within(
+            "controller.command_latency_ms",
+            c.controller.command_latency_ms,
+            0,
+            MAX_COMMAND_MS,
         )?;
         within(
             "controller.command_validity_ms",

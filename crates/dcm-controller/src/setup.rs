@@ -31,6 +31,8 @@ pub struct Timing {
     pub max_state_age_ns: u64,
     /// `valid_for_ms` of the published commands.
     pub command_validity_ms: u32,
+    /// Worst-case delay from publication to the wheels (`controller.command_latency_ms`).
+    pub command_latency_ns: u64,
     /// Readings older than this are not "measured".
     pub reading_max_age_ns: u64,
     /// Readings stamped further ahead than this are rejected.
@@ -213,6 +215,7 @@ impl ControllerSetup {
                 deadline_ns,
                 max_state_age_ns: c.max_state_age_ms.saturating_mul(1_000_000),
                 command_validity_ms: c.command_validity_ms,
+                command_latency_ns: c.command_latency_ms.saturating_mul(1_000_000),
                 reading_max_age_ns: READING_MAX_AGE_MS * 1_000_000,
                 reading_future_ns: READING_FUTURE_TOLERANCE_MS * 1_000_000,
             },

@@ -77,8 +77,8 @@ fn find(states: &[RobotState], id: u16) -> Option<&RobotState> {
     states.iter().find(|r| r.id == id)
 }
 
-/// Writes the axle pose of every team robot (`ids` order) to `poses`, or reports the first
-/// robot whose state cannot be used. `now_ns` and the stamps are `CLOCK_MONOTONIC`; a stamp
+/// Writes the axle pose of every team robot (`ids` order) to `poses` and returns the age
+/// (ns) of the oldest one, or reports the first robot whose state cannot be used. `now_ns` and the stamps are `CLOCK_MONOTONIC`; a stamp
 /// from the future has age 0.
 pub fn gather(
     ids: &[u16],
@@ -86,8 +86,9 @@ pub fn gather(
     now_ns: u64,
     max_age_ns: u64,
     poses: &mut [Pose],
-) -> Result<(), StateFault> {
+) -> Result<u64, StateFault> {
     let states = states.ok_or(StateFault::NoStates)?;
+    let mut oldest = 0;
     for (&id, pose) in ids.iter().zip(poses.iter_mut()) {
         let r = find(states, id).ok_or(StateFault::Missing { id })?;
         if !r.has(robot_flags::ALIVE) {
@@ -110,8 +111,9 @@ pub fn gather(
             pos: dcm_core::Vec2::new(r.x, r.y),
             theta: r.theta,
         };
+        oldest = oldest.max(age);
     }
-    Ok(())
+    Ok(oldest)
 }
 
 /// How many team robots are flagged ALIVE in `states`.
@@ -150,7 +152,7 @@ mod tests {
         let mut poses = [Pose::default(); 3];
         // In any order, fresh: ok.
         let ok = [state(2, now), state(0, now - age), state(1, now + 5)];
-        assert_eq!(gather(&ids, Some(&ok), now, age, &mut poses), Ok(()));
+        assert_eq!(gather(&ids, Some(&ok), now, age, &mut poses), Ok(age));
         assert_eq!(poses[2].pos, dcm_core::Vec2::new(2.0, 2.0));
         assert_eq!(poses[0].theta, 0.5);
         assert_eq!(count_alive(&ids, Some(&ok)), 3);

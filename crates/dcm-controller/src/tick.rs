@@ -372,17 +372,23 @@ impl Tick {
         }
 
         // 1. States.
-        if let Err(fault) = gather(
+        let oldest_ns = match gather(
             &self.ids,
             input.states,
             now,
             self.timing.max_state_age_ns,
             &mut self.poses,
         ) {
-            self.counters.stale_states += 1;
-            out.set_stop(StepOutcome::NoInput, StopReason::States(fault));
-            return self.finish(input, out);
-        }
+            Ok(age) => age,
+            Err(fault) => {
+                self.counters.stale_states += 1;
+                out.set_stop(StepOutcome::NoInput, StopReason::States(fault));
+                return self.finish(input, out);
+            }
+        };
+        // The safety rows act on positions this old, through commands this late.
+        self.policy
+            .set_latency((oldest_ns + self.timing.command_latency_ns) as f64 * 1e-9);
 
         // 2. Control points and the current readings.
         let d = self.drive.projection;

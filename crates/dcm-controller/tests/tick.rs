@@ -65,6 +65,8 @@ struct Oracle {
     planner: StepPlanner,
     report: StepReport,
     u: Vec<Vec2>,
+    /// The age of the states plus the command latency (s), as the tick accounts for it.
+    latency: f64,
 }
 
 impl Oracle {
@@ -73,6 +75,7 @@ impl Oracle {
             planner: StepPlanner::new(3),
             report: StepReport::default(),
             u: vec![Vec2::zeros(); 3],
+            latency: 0.0,
         }
     }
 
@@ -98,6 +101,7 @@ impl Oracle {
         method: Method,
     ) -> Vec<(i16, i16)> {
         let s = setup(method);
+        self.planner.set_latency(self.latency);
         let (x, th) = Self::points(states);
         let u_ref: Vec<Vec2> = (0..3)
             .map(|i| goal_seeking(x[i], goals[i], s.spec.task.gain, s.spec.control.alpha))
@@ -184,6 +188,8 @@ fn dcm_commands_equal_the_planner_on_the_online_gp() {
         };
         tick.run(&input, &mut out);
         assert_eq!(tick.measured(), measured_by_hand().as_slice());
+        // The states are 10 ms old at NOW; the setup's command latency is 0.
+        oracle.latency = (now - (NOW - 10_000_000)) as f64 * 1e-9;
         let want = oracle.step(
             &mut online,
             &states,
@@ -306,7 +312,9 @@ fn malformed_snapshots_are_rejected_and_the_last_good_one_is_used() {
     tick.run(&input, &mut out);
     assert_eq!(out.model_seq, 1);
     let mut online = OracleModel::new(&gp, &slot);
-    let want = Oracle::new().step(
+    let mut oracle = Oracle::new();
+    oracle.latency = 0.010;
+    let want = oracle.step(
         &mut online,
         &states,
         &s.goals,
@@ -487,6 +495,7 @@ fn mccst_uses_the_disc_model_and_distance_candidates() {
         };
         tick.run(&input, &mut out);
         assert_eq!(tick.measured(), cand.as_slice());
+        oracle.latency = k as f64 * 1e-9;
         let want = oracle.step(
             &mut DiscLinkModel { range },
             &states,

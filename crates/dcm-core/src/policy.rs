@@ -213,6 +213,15 @@ impl Policy {
         self.gain
     }
 
+    /// The latency (s) the next steps' safety rows account for: the age of the oldest
+    /// position plus the delay until the command acts (see [`StepPlanner::set_latency`]).
+    /// The controller sets it every tick from the states it used; the simulator, whose
+    /// commands act at once on exact positions, leaves it at 0. A value that is not finite
+    /// and >= 0 is taken as 0.
+    pub fn set_latency(&mut self, seconds: f64) {
+        self.planner.set_latency(seconds);
+    }
+
     /// Changes the task gain k (it only shapes u_ref). Refuses a value that is not finite
     /// and > 0.
     pub fn set_gain(&mut self, gain: f64) -> bool {

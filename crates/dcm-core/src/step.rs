@@ -109,6 +109,8 @@ pub struct StepPlanner {
     rank_e: Vec<LinkEval>,
     /// The certified trail (`ControlParams::retrace`).
     trail: Trail,
+    /// Latency (s) of the positions and commands the rows act on ([`StepPlanner::set_latency`]).
+    latency: f64,
     /// The tree has been certified at some step.
     certified_once: bool,
 }
@@ -141,7 +143,23 @@ impl StepPlanner {
             rank_e: Vec::with_capacity(2 * m),
             trail: Trail::new(n, 1),
             certified_once: false,
+            latency: 0.0,
         }
+    }
+
+    /// Accounts for latency in the safety rows: the positions are up to `seconds` old by the
+    /// time the command acts, and each robot moves at most alpha in that time (the speed
+    /// bound of the QP, eq. (9)), so the true distance between two robots differs from the
+    /// measured one by at most 2 alpha tau, and a robot's from an obstacle by alpha tau. The
+    /// collision rows keep the measured distance above R_s + 2 alpha tau and the obstacle rows
+    /// above R_obs + alpha tau; then the true distances stay above R_s and R_obs. Not finite
+    /// or negative: 0.
+    pub fn set_latency(&mut self, seconds: f64) {
+        self.latency = if seconds.is_finite() && seconds > 0.0 {
+            seconds
+        } else {
+            0.0
+        };
     }
 
     /// Sizes the certified trail to `capacity` configurations (allocates; call before the
@@ -325,17 +343,19 @@ impl StepPlanner {
         self.rows.clear();
         let mut counts = [0usize; 3];
         let reach = 2.0 * p.alpha / p.gamma.max(1e-9);
+        let r_s = p.r_s + 2.0 * p.alpha * self.latency;
+        let r_obs = p.r_obs + p.alpha * self.latency;
         for i in 0..n {
             for j in 0..i {
-                if can_bind(x[i] - x[j], p.r_s, 2.0 * reach) {
+                if can_bind(x[i] - x[j], r_s, 2.0 * reach) {
                     self.rows
-                        .push(collision_row(i, j, x[i], x[j], p.r_s, p.gamma));
+                        .push(collision_row(i, j, x[i], x[j], r_s, p.gamma));
                     counts[0] += 1;
                 }
             }
             for o in obstacles {
-                if can_bind(x[i] - o, p.r_obs, reach) {
-                    self.rows.push(obstacle_row(i, x[i], *o, p.r_obs, p.gamma));
+                if can_bind(x[i] - o, r_obs, reach) {
+                    self.rows.push(obstacle_row(i, x[i], *o, r_obs, p.gamma));
                     counts[1] += 1;
                 }
             }
@@ -1090,6 +1110,65 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Two robots driven at each other at full speed while the planner sees their positions
+    /// `delay` steps late (the controller's state age). Without the latency the collision row
+    /// stops them on stale positions and the true distance falls below R_s; with
+    /// `set_latency(delay dt)` the true distance stays above R_s. Oracle: the true positions.
+    #[test]
+    fn latency_inflation_keeps_the_true_distance_above_r_s() {
+        let p = ControlParams {
+            gamma: 20.0,
+            fallback_range: 0.0,
+            candidate_range: 0.0,
+            ..ControlParams::default()
+        };
+        let n = 2;
+        let measured = vec![false; n * n];
+        let dt = 0.05;
+        let delay = 4;
+        let run = |latency: f64| {
+            let mut planner = StepPlanner::new(n);
+            planner.set_latency(latency);
+            let mut rep = StepReport::default();
+            let mut u = [Vec2::zeros(); 2];
+            let mut x = [Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0)];
+            let mut seen = vec![x; delay + 1];
+            let mut d_min = f64::INFINITY;
+            for k in 0..100 {
+                let stale = seen[k % (delay + 1)];
+                let u_ref = [
+                    goal_seeking(stale[0], Vec2::new(2.0, 0.0), 1.0, p.alpha),
+                    goal_seeking(stale[1], Vec2::new(-1.0, 0.0), 1.0, p.alpha),
+                ];
+                let mut model = DiscLinkModel { range: 10.0 };
+                planner.step(
+                    &mut model,
+                    &stale,
+                    &u_ref,
+                    &measured,
+                    &[],
+                    &p,
+                    &mut u,
+                    &mut rep,
+                );
+                for i in 0..n {
+                    x[i] += u[i] * dt;
+                }
+                // Positions measured now reach the planner `delay` steps later.
+                seen[k % (delay + 1)] = x;
+                d_min = d_min.min((x[0] - x[1]).norm());
+            }
+            d_min
+        };
+        let tau = delay as f64 * dt;
+        let without = run(0.0);
+        let with = run(tau);
+        assert!(without < p.r_s - 0.01, "stale positions alone: {without}");
+        assert!(with >= p.r_s - 1e-6, "with the latency: {with}");
+        // Not more conservative than the bound needs: within 2 alpha tau of R_s.
+        assert!(with <= p.r_s + 2.0 * p.alpha * tau + 0.02, "{with}");
     }
 
     #[test]

@@ -52,6 +52,9 @@ fn tick_and_simulator_step_give_identical_commands() {
     let mut setup = ControllerSetup::from_site(&site, &env.map).expect("setup");
     setup.spec.control.qp.time_limit = 1.0;
     setup.timing.deadline_ns = u64::MAX / 4;
+    // The simulator's commands act at once on exact positions (its states are stamped now):
+    // the controller's latency margin is then 0 as well.
+    setup.timing.command_latency_ns = 0;
     let mut tick = Tick::new(&setup);
     let mut out = TickOutput::new(&setup.ids);
     let mut table = ReadingTable::new(&setup.ids);

@@ -88,6 +88,7 @@ pub fn setup(method: Method) -> ControllerSetup {
             deadline_ns: 5_000_000_000,
             max_state_age_ns: 200_000_000,
             command_validity_ms: 250,
+            command_latency_ns: 0,
             reading_max_age_ns: 1_000_000_000,
             reading_future_ns: 100_000_000,
         },

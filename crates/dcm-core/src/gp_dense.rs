@@ -616,6 +616,21 @@ impl DenseGpLinkModel {
         self.local = local;
         self
     }
+
+    /// The exact posterior's barrier for every query, in blocked batches.
+    fn eval_exact(&mut self, queries: &[LinkQuery], out: &mut [LinkEval]) {
+        let cap = self.post.len();
+        for (qc, oc) in queries.chunks(cap).zip(out.chunks_mut(cap)) {
+            self.inputs.clear();
+            self.inputs
+                .extend(qc.iter().map(|q| link_input(q.tx, q.rx)));
+            let post = &mut self.post[..qc.len()];
+            self.gp.exact(&self.inputs, post);
+            for ((o, p), q) in oc.iter_mut().zip(post.iter()).zip(qc) {
+                *o = barrier_eval(&self.form, &self.prior, q, p);
+            }
+        }
+    }
 }
 
 impl LinkModel for DenseGpLinkModel {
@@ -632,20 +647,15 @@ impl LinkModel for DenseGpLinkModel {
             }
             return;
         }
-        let cap = self.post.len();
-        for (qc, oc) in queries.chunks(cap).zip(out.chunks_mut(cap)) {
-            self.inputs.clear();
-            self.inputs
-                .extend(qc.iter().map(|q| link_input(q.tx, q.rx)));
-            let post = &mut self.post[..qc.len()];
-            self.gp.exact(&self.inputs, post);
-            for ((o, p), q) in oc.iter_mut().zip(post.iter()).zip(qc) {
-                *o = barrier_eval(&self.form, &self.prior, q, p);
-            }
-        }
+        self.eval_exact(queries, out);
     }
 
     fn eval_ranking(&mut self, queries: &[LinkQuery], out: &mut [LinkEval]) {
+        if self.local.ranking_points == 0 {
+            // The exact posterior over the whole active set (O(Q^2) per link).
+            self.eval_exact(queries, out);
+            return;
+        }
         let mut idx = [0usize; MAX_LOCAL];
         for (q, o) in queries.iter().zip(out.iter_mut()) {
             let xs = link_input(q.tx, q.rx);

@@ -164,7 +164,9 @@ pub const MAX_LOCAL: usize = 32;
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LocalParams {
-    /// Points of each ranking GP (at most [`MAX_LOCAL`]).
+    /// Points of each ranking GP (at most [`MAX_LOCAL`]); 0 ranks by the exact posterior over
+    /// the whole active set (`dcm_core::gp_dense::DenseGp::exact`, O(Q^2) per link: for small
+    /// teams, or to measure what the local ranking costs).
     pub ranking_points: usize,
     /// Only points whose transmitter lies within this distance (m) of the link's
     /// transmitter are searched for the ranking.
@@ -178,8 +180,8 @@ pub struct LocalParams {
 impl LocalParams {
     /// Checks the ranges; the error names the key.
     pub fn validate(&self) -> Result<(), String> {
-        if self.ranking_points == 0 || self.ranking_points > MAX_LOCAL {
-            return Err(format!("ranking_points must be in 1..={MAX_LOCAL}"));
+        if self.ranking_points > MAX_LOCAL {
+            return Err(format!("ranking_points must be in 0..={MAX_LOCAL}"));
         }
         if !(self.ranking_radius.is_finite() && self.ranking_radius > 0.0) {
             return Err("ranking_radius must be a positive number of metres".into());

@@ -88,6 +88,16 @@ pub enum MsgError {
         /// Why it was rejected.
         reason: String,
     },
+    /// A single-writer service (one publisher at most, see [`crate::ports::Qos::max_publishers`])
+    /// already has its publisher, held by a live process — or by a dead one whose resources
+    /// this process may not remove. `holder` describes who holds it as far as iceoryx2 tells.
+    #[error("service {service:?} accepts one publisher and it is taken by {holder}")]
+    WriterTaken {
+        /// The full service name (prefix included).
+        service: String,
+        /// The holding node(s): name, pid, executable and state, or "an unknown process".
+        holder: String,
+    },
     /// An iceoryx2 operation failed; the string names the operation and iceoryx2's error.
     #[error("iceoryx2: {0}")]
     Ipc(String),

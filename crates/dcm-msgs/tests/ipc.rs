@@ -375,3 +375,52 @@ fn two_prefixes_do_not_see_each_other() {
     out_a.publish_in_place(|m| m.push(robot(1, 1.0))).unwrap();
     assert!(!in_b.poll().unwrap());
 }
+
+#[test]
+fn commands_and_tasks_accept_one_writer_and_free_it_on_drop() {
+    let n = node("one-writer");
+    let cmds = n.outbox::<WheelCommands>().unwrap();
+    let err = n.outbox::<WheelCommands>().unwrap_err();
+    match &err {
+        MsgError::WriterTaken { service, holder } => {
+            assert!(service.ends_with("/dcm/commands"), "{service}");
+            // Our own node, alive, with our pid.
+            let pid = format!("pid {}", std::process::id());
+            assert!(
+                holder.contains(&pid) && holder.contains("alive"),
+                "{holder}"
+            );
+        }
+        other => panic!("unexpected {other:?}"),
+    }
+    let _tasks = n.outbox::<TaskPlaces>().unwrap();
+    assert!(matches!(
+        n.outbox::<TaskPlaces>(),
+        Err(MsgError::WriterTaken { .. })
+    ));
+    // A reader is not a writer: subscribing still works.
+    let _reader = n.latest::<WheelCommands>().unwrap();
+    // Dropping the writer frees the slot.
+    drop(cmds);
+    let _cmds = n.outbox::<WheelCommands>().unwrap();
+}
+
+#[test]
+fn a_service_with_room_for_two_writers_is_not_taken_as_single_writer() {
+    let n = node("old-build");
+    // As an older build would have created it.
+    let two = Qos {
+        max_publishers: 2,
+        ..Qos::COMMANDS
+    };
+    let _old = n
+        .outbox_on::<WheelCommands>("old/commands", &two, false)
+        .unwrap();
+    let err = n
+        .outbox_on::<WheelCommands>("old/commands", &Qos::COMMANDS, false)
+        .unwrap_err();
+    match err {
+        MsgError::Ipc(s) => assert!(s.contains("room for 2 publishers"), "{s}"),
+        other => panic!("unexpected {other:?}"),
+    }
+}

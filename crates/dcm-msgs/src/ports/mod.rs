@@ -4,6 +4,8 @@
 //! * [`Qos`] / [`Topic`]: the per-service settings, one table for all processes.
 //! * [`open_pubsub`], [`create_publisher`], [`create_subscriber`]: open-or-create and port
 //!   creation, retried with dead-node cleanup ([`Retry`]) so a restarted process reconnects.
+//!   Services with `max_publishers == 1` (commands, task places) are single-writer: a second
+//!   publisher gets [`crate::MsgError::WriterTaken`] naming the holder.
 //! * [`Outbox`]: publish in place with a fresh header; [`Latest`]: keep the newest valid
 //!   message; [`Inbox`]: take every valid message.
 //! * [`open_event`], [`create_notifier`], [`create_listener`]: the same-named event service

@@ -1,5 +1,6 @@
 //! Opening publish-subscribe services and creating their ports, with retry.
 
+use iceoryx2::node::{NodeDetails, NodeView};
 use iceoryx2::port::publisher::PublisherCreateError;
 use iceoryx2::port::subscriber::SubscriberCreateError;
 use iceoryx2::prelude::*;
@@ -46,14 +47,33 @@ pub fn open_pubsub<T: Message>(
 /// Creates a publisher that never blocks: at most `qos.publisher_max_loaned_samples` loans, and
 /// `DiscardData` backpressure (with safe overflow on, a full subscriber queue loses its oldest
 /// sample instead). `ExceedsMaxSupportedPublishers` is retried after dead-node cleanup.
+///
+/// **Single-writer services** (`qos.max_publishers == 1`: commands, task places): dead nodes are
+/// cleaned up *before* the first attempt, so the slot of a crashed (kill -9) predecessor is
+/// freed and a restarted process gets it. When the slot stays taken (a live process holds it),
+/// the result is [`MsgError::WriterTaken`] naming the holder's node, pid and executable. A
+/// service that exists with room for more than one publisher (created by an older build that
+/// is still running) is refused too: it would not keep a second writer out.
 pub fn create_publisher<T: Message>(
     node: &IpcNode,
     service: &PubSubService<T>,
     qos: &Qos,
     retry: &Retry,
 ) -> Result<Pub<T>, MsgError> {
-    retry.run(
-        &format!("create {} publisher", T::KIND),
+    let single = qos.max_publishers == 1;
+    if single {
+        let offered = service.static_config().max_publishers();
+        if offered != 1 {
+            return Err(MsgError::Ipc(format!(
+                "service {:?} exists with room for {offered} publishers, not one (created by a \
+                 process of an older build that is still running); stop every process on this \
+                 prefix and start them again",
+                service.name().as_str()
+            )));
+        }
+        node.try_cleanup_dead_nodes();
+    }
+    let created = retry.attempt(
         || {
             service
                 .publisher_builder()
@@ -65,7 +85,68 @@ pub fn create_publisher<T: Message>(
         || {
             node.try_cleanup_dead_nodes();
         },
-    )
+    );
+    match created {
+        Ok(p) => Ok(p),
+        Err((PublisherCreateError::ExceedsMaxSupportedPublishers, _)) if single => {
+            Err(MsgError::WriterTaken {
+                service: service.name().as_str().to_owned(),
+                holder: publisher_holders(service),
+            })
+        }
+        Err((e, attempt)) => Err(MsgError::Ipc(format!(
+            "create {} publisher failed after {attempt} attempt(s): {e:?}",
+            T::KIND
+        ))),
+    }
+}
+
+/// Who holds the publishers of `service`: for each publisher's node its name, pid, executable
+/// and whether it is alive, as far as this process may inspect it.
+fn publisher_holders<T: Message>(service: &PubSubService<T>) -> String {
+    let mut ids = Vec::new();
+    service.dynamic_config().list_publishers(|p| {
+        ids.push(p.node_id);
+        CallbackProgression::Continue
+    });
+    let mut holders = Vec::new();
+    // A failed listing leaves the holders unknown; the error still names the service.
+    let _ = service.nodes(|state| {
+        if ids.contains(state.node_id()) {
+            holders.push(describe_node(&state));
+        }
+        CallbackProgression::Continue
+    });
+    if holders.is_empty() {
+        "an unknown process".to_owned()
+    } else {
+        holders.join(", ")
+    }
+}
+
+/// One node's description for [`MsgError::WriterTaken`].
+fn describe_node(state: &NodeState<ipc::Service>) -> String {
+    let who = |details: &Option<NodeDetails>| match details {
+        Some(d) => format!(
+            "node {:?} (pid {}, executable {})",
+            d.name().as_str(),
+            d.process_id(),
+            d.executable()
+        ),
+        None => format!("node {:?}", state.node_id()),
+    };
+    match state {
+        NodeState::Alive(v) => format!("{}, alive", who(v.details())),
+        NodeState::Dead(v) => format!(
+            "{}, dead but not yet cleaned up (another process is removing it, or this user may \
+             not)",
+            who(v.details())
+        ),
+        NodeState::Inaccessible(id) => {
+            format!("node {id:?} of another user (this user may not inspect it)")
+        }
+        NodeState::Undefined(id) => format!("node {id:?} in an undefined state"),
+    }
 }
 
 /// Creates a subscriber with a queue of `qos.buffer_size` that requests the service's history.

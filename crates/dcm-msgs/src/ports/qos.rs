@@ -28,8 +28,11 @@ pub struct Qos {
     /// When a subscriber's queue is full, overwrite its oldest sample instead of failing or
     /// blocking. On for every dcm service: no publisher ever waits for a slow subscriber.
     pub enable_safe_overflow: bool,
-    /// Publishers at once (a restarted process needs a slot while its dead predecessor's is
-    /// not yet cleaned up).
+    /// Publishers at once. 1 makes the service **single-writer**: a second publisher is refused
+    /// with [`crate::MsgError::WriterTaken`] while the first lives, and a crashed predecessor's
+    /// slot is freed by dead-node cleanup before the publisher is created
+    /// ([`crate::ports::create_publisher`]). 2 elsewhere: room for a restarted publisher while
+    /// its dead predecessor's slot is not yet cleaned up.
     pub max_publishers: usize,
     /// Subscribers at once.
     pub max_subscribers: usize,
@@ -58,8 +61,10 @@ impl Qos {
     pub const STATES: Qos = Qos::latest_value(2, 8);
 
     /// Wheel commands (control rate): newest wins. History 1 lets a restarted bridge see the
-    /// last command, which it must still check against `valid_for_ms`.
-    pub const COMMANDS: Qos = Qos::latest_value(2, 4);
+    /// last command, which it must still check against `valid_for_ms`. **One publisher**: the
+    /// commands, and the stop modes they carry (`CommandMode::{FallbackStop, ShutdownStop}`),
+    /// come from one controller; a second one is refused at start.
+    pub const COMMANDS: Qos = Qos::latest_value(1, 4);
 
     /// RSSI batches: every batch matters (each sample is training data), so a deep queue: 32
     /// batches covers ~0.6 s of ingest stall at 50 batches/s before the oldest is overwritten.
@@ -92,9 +97,10 @@ impl Qos {
         max_nodes: 16,
     };
 
-    /// Task places (rare, operator-driven): newest wins, history 1 so a restarted controller gets
-    /// the current goals. Several publishers (CLI tools, config reload).
-    pub const TASKS: Qos = Qos::latest_value(4, 8);
+    /// Task places (rare, operator-driven): newest wins, history 1 so a late subscriber gets the
+    /// publisher's goals. **One publisher** at a time (`dcm-stack set-tasks`): two operators
+    /// cannot interleave half-applied goals; the second waits or is refused.
+    pub const TASKS: Qos = Qos::latest_value(1, 8);
 
     /// Controller status (control rate): newest wins, many monitors.
     pub const STATUS: Qos = Qos::latest_value(2, 8);
@@ -168,6 +174,14 @@ mod tests {
                 q.subscriber_max_borrowed_samples >= 2,
                 "Latest holds one and checks one"
             );
+        }
+    }
+
+    #[test]
+    fn commands_and_tasks_have_one_writer_the_rest_room_for_a_restart() {
+        assert_eq!(Qos::COMMANDS.max_publishers, 1);
+        assert_eq!(Qos::TASKS.max_publishers, 1);
+        for q in [Qos::STATES, Qos::RSSI, Qos::MODEL, Qos::STATUS] {
             assert!(q.max_publishers >= 2, "room for a restarted publisher");
         }
     }

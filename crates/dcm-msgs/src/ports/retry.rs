@@ -42,10 +42,24 @@ impl Retry {
     pub(crate) fn run<T, E: core::fmt::Debug>(
         &self,
         what: &str,
+        op: impl FnMut() -> Result<T, E>,
+        is_transient: impl Fn(&E) -> bool,
+        cleanup: impl FnMut(),
+    ) -> Result<T, MsgError> {
+        self.attempt(op, is_transient, cleanup)
+            .map_err(|(e, attempt)| {
+                MsgError::Ipc(format!("{what} failed after {attempt} attempt(s): {e:?}"))
+            })
+    }
+
+    /// As [`Retry::run`], but a failure keeps iceoryx2's last error and the number of attempts
+    /// made, for callers that turn one error kind into a more precise [`MsgError`].
+    pub(crate) fn attempt<T, E>(
+        &self,
         mut op: impl FnMut() -> Result<T, E>,
         is_transient: impl Fn(&E) -> bool,
         mut cleanup: impl FnMut(),
-    ) -> Result<T, MsgError> {
+    ) -> Result<T, (E, u32)> {
         let attempts = self.attempts.max(1);
         let mut attempt = 1;
         loop {
@@ -58,11 +72,7 @@ impl Retry {
                     }
                     attempt += 1;
                 }
-                Err(e) => {
-                    return Err(MsgError::Ipc(format!(
-                        "{what} failed after {attempt} attempt(s): {e:?}"
-                    )));
-                }
+                Err(e) => return Err((e, attempt)),
             }
         }
     }

@@ -36,7 +36,7 @@ pub use event::{
 pub use latest::{DEFAULT_MAX_DRAIN, DrainStats, Inbox, Latest};
 pub use node::{DcmNode, create_node, create_node_with};
 pub use outbox::Outbox;
-pub use pubsub::{create_publisher, create_subscriber, open_pubsub};
+pub use pubsub::{DEAD_NODE_CLEANUP_WAIT, create_publisher, create_subscriber, open_pubsub};
 pub use qos::{Qos, Topic};
 pub use retry::Retry;
 

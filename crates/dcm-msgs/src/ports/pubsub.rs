@@ -44,12 +44,17 @@ pub fn open_pubsub<T: Message>(
     )
 }
 
+/// How long [`create_publisher`] waits, per dead node, for another process that is already
+/// removing that node's resources (single-writer services only; off the hard loop, at start).
+pub const DEAD_NODE_CLEANUP_WAIT: std::time::Duration = std::time::Duration::from_millis(500);
+
 /// Creates a publisher that never blocks: at most `qos.publisher_max_loaned_samples` loans, and
 /// `DiscardData` backpressure (with safe overflow on, a full subscriber queue loses its oldest
 /// sample instead). `ExceedsMaxSupportedPublishers` is retried after dead-node cleanup.
 ///
 /// **Single-writer services** (`qos.max_publishers == 1`: commands, task places): dead nodes are
-/// cleaned up *before* the first attempt, so the slot of a crashed (kill -9) predecessor is
+/// cleaned up *before* the first attempt (waiting up to [`DEAD_NODE_CLEANUP_WAIT`] per node for
+/// a cleanup already under way elsewhere), so the slot of a crashed (kill -9) predecessor is
 /// freed and a restarted process gets it. When the slot stays taken (a live process holds it),
 /// the result is [`MsgError::WriterTaken`] naming the holder's node, pid and executable. A
 /// service that exists with room for more than one publisher (created by an older build that
@@ -71,7 +76,9 @@ pub fn create_publisher<T: Message>(
                 service.name().as_str()
             )));
         }
-        node.try_cleanup_dead_nodes();
+        // Waits for a cleanup another process may have under way, so a crashed writer's slot
+        // is free before the first attempt.
+        node.blocking_cleanup_dead_nodes(DEAD_NODE_CLEANUP_WAIT);
     }
     let created = retry.attempt(
         || {

@@ -24,6 +24,20 @@ pub enum ControllerError {
         /// The cause.
         source: dcm_world::WorldError,
     },
+    /// The commands service of this prefix already has its one publisher: another controller
+    /// (or another process publishing commands) is running on the same ipc prefix. Nothing was
+    /// published; the running one is unaffected.
+    #[error(
+        "another controller is running on prefix {prefix:?} (stop it first, or give this one \
+         its own `ipc_prefix`): {taken}"
+    )]
+    AnotherController {
+        /// The site's ipc prefix.
+        prefix: String,
+        /// [`MsgError::WriterTaken`], naming the service and the holder (in the message, not as
+        /// a `source`, so an error chain does not print it twice).
+        taken: MsgError,
+    },
     /// Creating or using an iceoryx2 port failed.
     #[error(transparent)]
     Ipc(#[from] MsgError),

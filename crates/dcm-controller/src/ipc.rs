@@ -6,7 +6,7 @@
 //! | model snapshot | `dcm/model` | [`ModelSubscriber`]: raw samples for [`crate::model::ModelSlot`] |
 //! | RSSI | `dcm/rssi` | [`Inbox`]: every batch, bounded per tick |
 //! | task places | `dcm/tasks` | [`Latest`] |
-//! | wheel commands | `dcm/commands` | [`Outbox`] |
+//! | wheel commands | `dcm/commands` | [`Outbox`], the service's one publisher |
 //! | status | `dcm/controller/status` | [`Outbox`] |
 //!
 //! The model is not read through [`Latest`], which replaces its kept sample by every newer
@@ -14,6 +14,7 @@
 //! (values, Cholesky diagonal), so it holds that sample itself and looks at a new one next to
 //! it (two borrowed samples, as `Qos::MODEL` allows).
 
+use crate::ControllerError;
 use dcm_msgs::ports::{
     DcmNode, Inbox, IpcSample, Latest, Outbox, PubSubService, Sub, Topic, create_subscriber,
     open_pubsub,
@@ -72,14 +73,26 @@ pub struct Ports {
 
 impl Ports {
     /// Creates the node `name` for the stack `prefix` and opens every port.
-    pub fn open(name: &str, prefix: &str) -> Result<Self, MsgError> {
+    ///
+    /// The commands publisher comes first: the commands service is single-writer
+    /// ([`dcm_msgs::ports::Qos::COMMANDS`]), so a second controller on the same prefix fails
+    /// here with [`ControllerError::AnotherController`] before it subscribes to anything or
+    /// publishes a single sample. A crashed predecessor's slot is cleaned up and taken over.
+    pub fn open(name: &str, prefix: &str) -> Result<Self, ControllerError> {
         let node = DcmNode::new(name, prefix)?;
+        let commands = node.outbox::<WheelCommands>().map_err(|e| match e {
+            e @ MsgError::WriterTaken { .. } => ControllerError::AnotherController {
+                prefix: prefix.to_owned(),
+                taken: e,
+            },
+            e => ControllerError::Ipc(e),
+        })?;
         Ok(Self {
+            commands,
             states: node.latest::<RobotStates>()?,
             model: ModelSubscriber::open(&node)?,
             rssi: node.inbox::<RssiBatch>()?,
             tasks: node.latest::<TaskPlaces>()?,
-            commands: node.outbox::<WheelCommands>()?,
             status: node.outbox::<ControllerStatus>()?,
             node,
         })

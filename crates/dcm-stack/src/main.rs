@@ -62,6 +62,14 @@ enum Cmd {
     },
 }
 
+/// How long `set-tasks` waits for another writer of the task places to finish.
+const SET_TASKS_WAIT: Duration = Duration::from_secs(3);
+/// The retry behind [`SET_TASKS_WAIT`]: 60 attempts 50 ms apart.
+const SET_TASKS_RETRY: dcm_msgs::ports::Retry = dcm_msgs::ports::Retry {
+    attempts: 60,
+    delay: Duration::from_millis(50),
+};
+
 fn set_tasks(site: &Path, goals: &str) -> Result<()> {
     use dcm_msgs::ports::DcmNode;
     use dcm_msgs::types::{Message, TaskPlaces};
@@ -89,8 +97,18 @@ fn set_tasks(site: &Path, goals: &str) -> Result<()> {
             s.config.robots.len()
         );
     }
-    let node = DcmNode::new("dcm-set-tasks", &s.config.ipc_prefix)?;
-    let mut out = node.outbox::<TaskPlaces>()?;
+    let prefix = &s.config.ipc_prefix;
+    // The task places service is single-writer: while another set-tasks is still up (each stays
+    // half a second), wait for it up to SET_TASKS_WAIT, then give up naming it.
+    let node = DcmNode::new("dcm-set-tasks", prefix)?.with_retry(SET_TASKS_RETRY);
+    let mut out = node.outbox::<TaskPlaces>().map_err(|e| match e {
+        e @ dcm_msgs::MsgError::WriterTaken { .. } => anyhow::anyhow!(
+            "another process is publishing task places on prefix {prefix:?} (another set-tasks?), \
+             still after {} s: {e}",
+            SET_TASKS_WAIT.as_secs_f64()
+        ),
+        e => anyhow::Error::new(e).context(format!("opening the task places of prefix {prefix:?}")),
+    })?;
     out.publish_in_place(|m: &mut TaskPlaces| {
         m.clear();
         for p in &places {
@@ -106,7 +124,7 @@ fn set_tasks(site: &Path, goals: &str) -> Result<()> {
     println!(
         "published {} task places on prefix `{}`",
         places.len(),
-        s.config.ipc_prefix
+        prefix
     );
     Ok(())
 }

@@ -419,3 +419,181 @@ fn sigterm_stops_the_robots_and_every_process_exits_zero() {
         "bridge log does not mention stopping"
     );
 }
+
+/// Polls `status` until its tick has moved past `after`; the tick.
+fn status_tick_after(
+    status: &mut dcm_msgs::ports::Latest<ControllerStatus>,
+    after: u64,
+    timeout: Duration,
+) -> Option<u64> {
+    wait_for(timeout, || {
+        let _ = status.poll();
+        status.get().map(|st| st.tick).filter(|&t| t > after)
+    })
+}
+
+#[test]
+fn a_second_controller_is_refused_and_the_first_keeps_commanding() {
+    let _g = lock();
+    let mut s = Stack::new("dup");
+    s.start_all();
+    let node = DcmNode::new("e2e-dup", &s.prefix).unwrap();
+    let mut status = node.latest::<ControllerStatus>().unwrap();
+    let mut cmds = node.inbox::<WheelCommands>().unwrap();
+    let mut states = node.latest::<RobotStates>().unwrap();
+    status_tick_after(&mut status, 20, Duration::from_secs(20))
+        .expect("the first controller never ticked");
+    std::thread::sleep(Duration::from_secs(2));
+    let tick0 = status_tick_after(&mut status, 0, Duration::from_secs(1)).unwrap_or(0);
+    let _ = cmds.drain(usize::MAX, |_| {});
+
+    // The second controller, same site and therefore the same prefix.
+    let log2 = s.dir.join("dcm-controller-2.log");
+    let log = std::fs::File::create(&log2).unwrap();
+    let args = ["--site".to_string(), s.site.display().to_string()];
+    let mut second = Proc::start(&bins(), "dcm-controller", &args, log).unwrap();
+    let t_start = Instant::now();
+    // Meanwhile every command must come from the first controller: one unbroken sequence, in
+    // normal mode (a second writer would restart the sequence; its shutdown would stop all).
+    let mut seqs = vec![];
+    let mut modes = vec![];
+    let code = wait_for(Duration::from_secs(30), || {
+        let _ = cmds.drain(usize::MAX, |c| {
+            seqs.push(c.header.seq);
+            modes.push(c.mode().ok());
+        });
+        second
+            .child
+            .try_wait()
+            .ok()
+            .flatten()
+            .map(|st| st.code().unwrap_or(-1))
+    });
+    let refused_in = t_start.elapsed();
+    let text = std::fs::read_to_string(&log2).unwrap_or_default();
+    let Some(code) = code else {
+        let _ = second.child.kill();
+        panic!("the second controller kept running; log:\n{text}");
+    };
+    assert_ne!(code, 0, "the second controller exited 0; log:\n{text}");
+    let expected = format!("another controller is running on prefix \"{}\"", s.prefix);
+    assert!(text.contains(&expected), "no clear error; log:\n{text}");
+    let service = format!("{}/dcm/commands", s.prefix);
+    assert!(
+        text.contains(&service) && text.contains("accepts one publisher"),
+        "the error does not name the service; log:\n{text}"
+    );
+    let first_pid = s.proc("dcm-controller").child.id();
+    assert!(
+        text.contains(&format!("pid {first_pid}")),
+        "the error does not name the running controller (pid {first_pid}); log:\n{text}"
+    );
+
+    // The first one is unaffected: it keeps ticking and commanding, robots keep moving.
+    // (The inbox holds 2 commands: drain it often.)
+    let t_after = Instant::now();
+    while t_after.elapsed() < Duration::from_secs(3) {
+        let _ = cmds.drain(usize::MAX, |c| {
+            seqs.push(c.header.seq);
+            modes.push(c.mode().ok());
+        });
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let tick1 = status_tick_after(&mut status, tick0, Duration::from_secs(1)).unwrap_or(0);
+    assert!(
+        tick1 >= tick0 + 40,
+        "the first controller stalled: tick {tick0} -> {tick1}"
+    );
+    assert!(
+        seqs.len() > 40,
+        "only {} commands in the window",
+        seqs.len()
+    );
+    assert!(
+        seqs.windows(2).all(|w| w[1] > w[0]),
+        "the command sequence was broken: a second writer? {seqs:?}"
+    );
+    assert!(
+        modes.iter().all(|m| *m != Some(CommandMode::ShutdownStop)),
+        "a shutdown stop was published while the first controller runs"
+    );
+    let _ = states.poll();
+    let moving = states
+        .get()
+        .and_then(|m| m.as_slice().ok())
+        .map_or(0, |rs| {
+            rs.iter()
+                .filter(|r| r.v.abs() > 1e-4 || r.w.abs() > 1e-4)
+                .count()
+        });
+    assert!(moving > 0, "robots stopped after the refused start");
+    for p in ["dcm-controller", "dcm-bridge", "dcm-ingest", "dcm-fleet"] {
+        assert_eq!(s.term(p), Some(0), "{p} exit; log:\n{}", s.log(p));
+    }
+    eprintln!(
+        "e2e second controller: refused in {:.2} s (exit {code}), first ticked {tick0} -> {tick1}, {} commands in one sequence",
+        refused_in.as_secs_f64(),
+        seqs.len()
+    );
+}
+
+#[test]
+fn a_controller_killed_with_sigkill_is_replaced_by_a_restarted_one() {
+    let _g = lock();
+    let mut s = Stack::new("respawn");
+    s.start_all();
+    let node = DcmNode::new("e2e-respawn", &s.prefix).unwrap();
+    let mut status = node.latest::<ControllerStatus>().unwrap();
+    let mut cmds = node.latest::<WheelCommands>().unwrap();
+    let mut states = node.latest::<RobotStates>().unwrap();
+    status_tick_after(&mut status, 20, Duration::from_secs(20))
+        .expect("the first controller never ticked");
+    s.kill9("dcm-controller");
+    let killed_at = monotonic_ns();
+    // Its publisher slot lingers in the single-writer commands service until cleaned up.
+    s.start("dcm-controller");
+    let t_restart = Instant::now();
+    let first_new = wait_for(Duration::from_secs(20), || {
+        let _ = cmds.poll();
+        cmds.get()
+            .filter(|c| c.header.stamp_ns > killed_at && c.mode().ok() == Some(CommandMode::Normal))
+            .map(|c| c.header.seq)
+    });
+    let restarted_log = s.log("dcm-controller");
+    let first_new = first_new.unwrap_or_else(|| {
+        panic!("no commands from the restarted controller; log:\n{restarted_log}")
+    });
+    let commanding_after = t_restart.elapsed();
+    assert!(
+        !restarted_log.contains("another controller is running"),
+        "the restart was refused; log:\n{restarted_log}"
+    );
+    // It keeps publishing, and the robots move on its commands.
+    std::thread::sleep(Duration::from_secs(3));
+    let _ = cmds.poll();
+    let last_seq = cmds.get().map_or(0, |c| c.header.seq);
+    assert!(
+        last_seq >= first_new + 40,
+        "the restarted controller stalled: seq {first_new} -> {last_seq}"
+    );
+    let moving = wait_for(Duration::from_secs(5), || {
+        let _ = states.poll();
+        let rs = states.get()?.as_slice().ok()?;
+        let n = rs
+            .iter()
+            .filter(|r| r.stamp_ns > killed_at && (r.v.abs() > 1e-4 || r.w.abs() > 1e-4))
+            .count();
+        (n > 0).then_some(n)
+    });
+    assert!(
+        moving.is_some(),
+        "robots do not move on the restarted controller"
+    );
+    for p in ["dcm-controller", "dcm-bridge", "dcm-ingest", "dcm-fleet"] {
+        assert_eq!(s.term(p), Some(0), "{p} exit; log:\n{}", s.log(p));
+    }
+    eprintln!(
+        "e2e controller kill -9 + restart: commanding again {:.2} s after the restart",
+        commanding_after.as_secs_f64()
+    );
+}

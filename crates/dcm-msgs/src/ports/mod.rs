@@ -4,6 +4,8 @@
 //! * [`Qos`] / [`Topic`]: the per-service settings, one table for all processes.
 //! * [`open_pubsub`], [`create_publisher`], [`create_subscriber`]: open-or-create and port
 //!   creation, retried with dead-node cleanup ([`Retry`]) so a restarted process reconnects.
+//!   Services with `max_publishers == 1` (commands, task places) are single-writer: a second
+//!   publisher gets [`crate::MsgError::WriterTaken`] naming the holder.
 //! * [`Outbox`]: publish in place with a fresh header; [`Latest`]: keep the newest valid
 //!   message; [`Inbox`]: take every valid message.
 //! * [`open_event`], [`create_notifier`], [`create_listener`]: the same-named event service
@@ -34,7 +36,7 @@ pub use event::{
 pub use latest::{DEFAULT_MAX_DRAIN, DrainStats, Inbox, Latest};
 pub use node::{DcmNode, create_node, create_node_with};
 pub use outbox::Outbox;
-pub use pubsub::{create_publisher, create_subscriber, open_pubsub};
+pub use pubsub::{DEAD_NODE_CLEANUP_WAIT, create_publisher, create_subscriber, open_pubsub};
 pub use qos::{Qos, Topic};
 pub use retry::Retry;
 

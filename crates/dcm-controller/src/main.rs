@@ -33,6 +33,11 @@ struct Args {
     /// Load and check the site, the scenario and the map, print a summary and exit.
     #[arg(long)]
     check_config: bool,
+    /// Overrides the site's `controller.command_latency_ms` (the worst-case delay from a
+    /// command's publication to the wheels, which the safety rows account for): for a link
+    /// measured slower than the site says, e.g. `dcm-stack run --delay-ms`.
+    #[arg(long)]
+    command_latency_ms: Option<u64>,
 }
 
 /// Loads the site and the map (only the map of the world folder is needed: a real site has
@@ -52,7 +57,16 @@ fn load(path: &Path) -> Result<(Site, ControllerSetup)> {
 }
 
 fn run(args: &Args) -> Result<()> {
-    let (site, setup) = load(&args.site)?;
+    let (site, mut setup) = load(&args.site)?;
+    if let Some(ms) = args.command_latency_ms {
+        if ms > dcm_config::bounds::MAX_COMMAND_MS {
+            anyhow::bail!(
+                "--command-latency-ms {ms} exceeds the bound {}",
+                dcm_config::bounds::MAX_COMMAND_MS
+            );
+        }
+        setup.timing.command_latency_ns = ms * 1_000_000;
+    }
     if args.check_config {
         println!("{}: ok: {}", args.site.display(), setup.describe());
         return Ok(());

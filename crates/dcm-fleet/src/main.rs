@@ -98,7 +98,7 @@ struct Args {
     /// (`dcm-keys generate`).
     #[arg(
         long,
-        required_unless_present = "insecure",
+        required_unless_present_any = ["insecure", "check_config"],
         conflicts_with = "insecure"
     )]
     key_dir: Option<PathBuf>,

@@ -242,9 +242,21 @@ fn main() -> Result<()> {
         s.config.robots.len(),
         out.display()
     );
+    // The simulated link's delay (each way) and its losses make commands act later than the
+    // site's `controller.command_latency_ms` says: the controller's safety rows account for
+    // the delay and, with losses, two more periods on an old command (two losses in a row;
+    // a longer burst is bounded only by the commands' validity).
+    let mut controller_args = site_arg.clone();
+    if delay_ms > 0 || loss > 0.0 {
+        let period_ms = (1000.0 / s.config.controller.rate_hz).ceil() as u64;
+        let lossy = if loss > 0.0 { 2 * period_ms } else { 0 };
+        let latency = s.config.controller.command_latency_ms + delay_ms + lossy;
+        controller_args.extend(["--command-latency-ms".into(), latency.to_string()]);
+        println!("dcm-stack: the controller accounts for {latency} ms of command latency");
+    }
     let mut procs = [
         spawn("dcm-ingest", &site_arg, &logs)?,
-        spawn("dcm-controller", &site_arg, &logs)?,
+        spawn("dcm-controller", &controller_args, &logs)?,
         spawn("dcm-bridge", &site_arg, &logs)?,
         spawn("dcm-fleet", &fleet_args, &logs)?,
     ];

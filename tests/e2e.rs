@@ -67,6 +67,8 @@ struct Stack {
     prefix: String,
     base: u16,
     procs: Vec<Proc>,
+    /// Extra arguments of `dcm-fleet` (fault injection).
+    fleet_extra: Vec<String>,
 }
 
 impl Stack {
@@ -98,6 +100,7 @@ impl Stack {
             prefix,
             base,
             procs: vec![],
+            fleet_extra: vec![],
         }
     }
 
@@ -124,6 +127,9 @@ impl Stack {
                 "--key-dir".into(),
                 self.dir.join("state/keys").display().to_string(),
             ]
+            .into_iter()
+            .chain(self.fleet_extra.iter().cloned())
+            .collect()
         } else {
             vec!["--site".to_string(), self.site.display().to_string()]
         };
@@ -595,5 +601,89 @@ fn a_controller_killed_with_sigkill_is_replaced_by_a_restarted_one() {
     eprintln!(
         "e2e controller kill -9 + restart: commanding again {:.2} s after the restart",
         commanding_after.as_secs_f64()
+    );
+}
+
+/// Graceful degradation (issue 12): robot 2 of 5 falls silent from 8 s to 16 s of simulated
+/// time (its uplink is down: no telemetry, no heartbeats). The other four keep moving, no
+/// one comes within R_s of the silent robot, the four stay connected among themselves in the
+/// true field, and robot 2 rejoins when it speaks again. Oracles: the fleet's own truth
+/// record (positions) and the smooth truth evaluated on the four's positions.
+#[test]
+fn a_silent_robot_is_avoided_and_the_others_go_on_connected() {
+    let _g = lock();
+    let mut s = Stack::new("silent");
+    s.fleet_extra = vec!["--silence".into(), "2@8-16".into()];
+    s.start_all();
+    std::thread::sleep(Duration::from_secs(24));
+    for p in ["dcm-controller", "dcm-bridge", "dcm-ingest", "dcm-fleet"] {
+        assert_eq!(s.term(p), Some(0), "{p} exit; log:\n{}", s.log(p));
+    }
+    let log = s.log("dcm-controller");
+    assert!(log.contains("robot 2 is silent"), "controller log:\n{log}");
+    assert!(
+        log.contains("robot 2 reports again"),
+        "controller log:\n{log}"
+    );
+    let rows = s.truth();
+    assert!(rows.len() > 1000, "truth rows: {}", rows.len());
+    let world = dcm_fleet::FleetWorld::load(std::path::Path::new(&format!("{ROOT}/data/dcm-rssi")))
+        .unwrap();
+    let site = dcm_config::Site::load(&s.site).unwrap();
+    let eps = site.scenario.data.eps;
+    let r_s = site.scenario.control.r_s;
+    let goals = site.scenario.goals();
+    let point =
+        |r: &Vec<f64>, i: usize| dcm_core::Vec2::new(r[robot_col(i, 3)], r[robot_col(i, 4)]);
+    // The silence as the controller sees it: from when the bridge calls the state stale
+    // (300 ms) to a little after it reports again.
+    let during: Vec<&Vec<f64>> = rows.iter().filter(|r| r[0] > 8.5 && r[0] < 16.0).collect();
+    assert!(
+        during.len() > 500,
+        "rows during the silence: {}",
+        during.len()
+    );
+    let others = [0usize, 1, 3, 4];
+    let mut adj = Vec::new();
+    let mut min_to_silent = f64::INFINITY;
+    for r in &during {
+        let x2 = point(r, 2);
+        for &i in &others {
+            min_to_silent = min_to_silent.min((point(r, i) - x2).norm());
+        }
+        let pts: Vec<dcm_core::Vec2> = others.iter().map(|&i| point(r, i)).collect();
+        dcm_world::scenario::strong_adjacency(&pts, &world.smooth, eps, &mut adj);
+        let l2 = dcm_core::graph::algebraic_connectivity(pts.len(), &adj);
+        assert!(l2 > 0.0, "t = {:.2}: the four are disconnected", r[0]);
+    }
+    assert!(
+        min_to_silent >= r_s - 0.02,
+        "closest to the silent robot: {min_to_silent}"
+    );
+    // The silent robot stood (it heard zero commands), the others moved on.
+    let (a, b) = (during[0], during[during.len() - 1]);
+    assert!(
+        (point(a, 2) - point(b, 2)).norm() < 0.05,
+        "the silent robot moved"
+    );
+    let dist = |r: &Vec<f64>| -> f64 {
+        others
+            .iter()
+            .map(|&i| (point(r, i) - goals[i]).norm())
+            .sum::<f64>()
+            / 4.0
+    };
+    let moved: f64 = others
+        .iter()
+        .map(|&i| (point(a, i) - point(b, i)).norm())
+        .sum();
+    assert!(
+        moved > 0.2,
+        "the four moved {moved:.2} m in all during the silence"
+    );
+    eprintln!(
+        "e2e silent: the four moved {moved:.2} m, distance to task places {:.2} -> {:.2} m, closest to the silent robot {min_to_silent:.3} m",
+        dist(a),
+        dist(b)
     );
 }

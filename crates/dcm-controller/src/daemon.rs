@@ -86,6 +86,8 @@ pub struct Controller {
     reload: Option<Receiver<Reload>>,
     ipc_errors: u64,
     tasks_rejected: u64,
+    /// The team robots absent at the last tick (`TickOutput::absent`).
+    last_absent: u64,
     overruns: u64,
     last_stop: Option<&'static str>,
     /// Task holds for the log ([`HELD_WARN_S`]).
@@ -121,6 +123,7 @@ impl Controller {
             reload,
             ipc_errors: 0,
             tasks_rejected: 0,
+            last_absent: 0,
             overruns: 0,
             last_stop: Some("start"),
             holds: HoldTracker::new(
@@ -315,6 +318,19 @@ impl Controller {
                 None => self.log.send(LogEvent::Resumed { tick }),
             }
             self.last_stop = stop;
+        }
+        if self.out.absent != self.last_absent && self.out.stop.is_none() {
+            let flipped = self.out.absent ^ self.last_absent;
+            for (k, &id) in self.tick.ids().iter().enumerate().take(64) {
+                if flipped & (1 << k) != 0 {
+                    self.log.send(LogEvent::RobotAbsent {
+                        tick,
+                        id,
+                        absent: self.out.absent & (1 << k) != 0,
+                    });
+                }
+            }
+            self.last_absent = self.out.absent;
         }
         let held = self.out.task_held && !self.out.warming_up;
         let weakest = self.out.weakest_link;

@@ -113,6 +113,16 @@ pub enum LogEvent {
         /// The message's seq.
         seq: u64,
     },
+    /// A team robot became absent (silent or unusable after being seen: a static obstacle at
+    /// its last pose, out of the tree, the others go on) or came back.
+    RobotAbsent {
+        /// Tick number.
+        tick: u64,
+        /// Its id.
+        id: u16,
+        /// True: absent from now on; false: back in the team.
+        absent: bool,
+    },
     /// Task places were rejected.
     TasksRejected {
         /// The message's seq.
@@ -333,6 +343,15 @@ pub fn write(e: &LogEvent) {
             "model snapshot seq {seq} rejected ({reason}); keeping the last good model"
         ),
         LogEvent::TasksAccepted { seq } => tracing::info!("task places seq {seq} in use"),
+        LogEvent::RobotAbsent { tick, id, absent } => {
+            if *absent {
+                tracing::warn!(
+                    "tick {tick}: robot {id} is silent: a static obstacle at its last pose, out of the tree; the others go on"
+                )
+            } else {
+                tracing::info!("tick {tick}: robot {id} reports again and rejoins the team")
+            }
+        }
         LogEvent::TasksRejected { seq, reason } => {
             tracing::warn!("task places seq {seq} rejected: {reason}")
         }

@@ -116,6 +116,60 @@ pub fn gather(
     Ok(oldest)
 }
 
+/// The last usable state of a robot: its stamp (ns) and pose.
+pub type LastSeen = Option<(u64, Pose)>;
+
+/// [`gather`] with graceful degradation: a robot whose state cannot be used now but that was
+/// seen before is *absent* (`active[i] = false`): its pose is its last one and `age_ns[i]`
+/// how long ago that was. Updates `last` with every usable state. Returns the age of the
+/// oldest active robot's pose. Fails (the team stops) when there is no message at all, when
+/// a robot that was never seen is unusable, or when fewer than two robots (of a team of two
+/// or more) are left.
+#[allow(clippy::too_many_arguments)]
+pub fn gather_team(
+    ids: &[u16],
+    states: Option<&[RobotState]>,
+    now_ns: u64,
+    max_age_ns: u64,
+    last: &mut [LastSeen],
+    poses: &mut [Pose],
+    active: &mut [bool],
+    age_ns: &mut [u64],
+) -> Result<u64, StateFault> {
+    let states = states.ok_or(StateFault::NoStates)?;
+    let mut oldest = 0;
+    let mut first_fault = None;
+    let mut present = 0;
+    for (k, &id) in ids.iter().enumerate() {
+        let one = [id];
+        let mut pose = [Pose::default()];
+        match gather(&one, Some(states), now_ns, max_age_ns, &mut pose) {
+            Ok(age) => {
+                poses[k] = pose[0];
+                active[k] = true;
+                age_ns[k] = age;
+                oldest = oldest.max(age);
+                present += 1;
+                let stamp = find(states, id).map_or(now_ns, |r| r.stamp_ns);
+                last[k] = Some((stamp, pose[0]));
+            }
+            Err(fault) => match last[k] {
+                Some((stamp, p)) => {
+                    poses[k] = p;
+                    active[k] = false;
+                    age_ns[k] = dcm_msgs::age_ns(stamp, now_ns);
+                    first_fault.get_or_insert(fault);
+                }
+                None => return Err(fault),
+            },
+        }
+    }
+    if ids.len() >= 2 && present < 2 {
+        return Err(first_fault.unwrap_or(StateFault::NoStates));
+    }
+    Ok(oldest)
+}
+
 /// How many team robots are flagged ALIVE in `states`.
 pub fn count_alive(ids: &[u16], states: Option<&[RobotState]>) -> usize {
     let Some(states) = states else {

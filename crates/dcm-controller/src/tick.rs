@@ -27,7 +27,7 @@ use dcm_msgs::{CommandMode, RobotState, StepOutcome, WheelCommand, command_flags
 use crate::model::ModelRef;
 use crate::readings::ReadingTable;
 use crate::setup::{ControllerSetup, Timing};
-use crate::states::{StateFault, count_alive, gather};
+use crate::states::{LastSeen, StateFault, count_alive, gather_team};
 
 /// What one tick reads.
 #[derive(Debug, Clone, Copy)]
@@ -100,6 +100,8 @@ pub struct TickCounters {
     pub normal: u64,
     /// Ticks stopped because a state was missing, not alive, stale or too old.
     pub stale_states: u64,
+    /// Ticks run with at least one team robot absent (graceful degradation).
+    pub absent_ticks: u64,
     /// Ticks stopped because the work overran `deadline_ms`.
     pub deadline_misses: u64,
     /// Ticks whose QP gave no usable solution (sum of the three below).
@@ -167,6 +169,10 @@ pub struct TickOutput {
     /// The tree link with the smallest barrier value over both directions, as robot ids
     /// `[transmitter, receiver]` of that direction, and the value (dB; h < 0: not certified).
     pub weakest_link: Option<([u16; 2], f64)>,
+    /// Team robots (bit k: the k-th of the team) absent this tick: silent or unusable
+    /// after being seen, static obstacles at their last pose, out of the tree, commanded to
+    /// stand (graceful degradation; `dcm_core::step::StepPlanner::set_active`).
+    pub absent: u64,
 }
 
 impl TickOutput {
@@ -194,6 +200,7 @@ impl TickOutput {
             warming_up: false,
             task_held: false,
             weakest_link: None,
+            absent: 0,
         };
         out.set_stop(
             StepOutcome::NoInput,
@@ -247,6 +254,14 @@ pub struct Tick {
     timing: Timing,
     policy: Policy,
     poses: Vec<Pose>,
+    /// Each robot's last usable state (graceful degradation).
+    last_seen: Vec<LastSeen>,
+    /// Robots usable this tick.
+    active: Vec<bool>,
+    /// Age (ns) of each robot's pose this tick.
+    age_ns: Vec<u64>,
+    /// How far (m) each absent robot may have moved since it was last seen.
+    reach: Vec<f64>,
     /// The current readings, `[tx * n + rx]` (NaN: none recent enough).
     current: Vec<f64>,
     counters: TickCounters,
@@ -276,6 +291,10 @@ impl Tick {
                 setup.link_chunk(),
             ),
             poses: vec![Pose::default(); n],
+            last_seen: vec![None; n],
+            active: vec![true; n],
+            age_ns: vec![0; n],
+            reach: vec![0.0; n],
             current: vec![f64::NAN; n * n],
             counters: TickCounters::default(),
         }
@@ -351,6 +370,7 @@ impl Tick {
         out.warming_up = false;
         out.task_held = false;
         out.weakest_link = None;
+        out.absent = 0;
         out.robots_alive = count_alive(&self.ids, input.states);
         let method = self.policy.spec().method;
         match (method, input.model) {
@@ -372,12 +392,15 @@ impl Tick {
         }
 
         // 1. States.
-        let oldest_ns = match gather(
+        let oldest_ns = match gather_team(
             &self.ids,
             input.states,
             now,
             self.timing.max_state_age_ns,
+            &mut self.last_seen,
             &mut self.poses,
+            &mut self.active,
+            &mut self.age_ns,
         ) {
             Ok(age) => age,
             Err(fault) => {
@@ -389,6 +412,31 @@ impl Tick {
         // The safety rows act on positions this old, through commands this late.
         self.policy
             .set_latency((oldest_ns + self.timing.command_latency_ns) as f64 * 1e-9);
+        // An absent robot may have run on its last command until that command expired
+        // (its own timeout), at most at the speed bound.
+        let alpha = self.policy.spec().control.alpha;
+        let validity_s = f64::from(self.timing.command_validity_ms) * 1e-3;
+        out.absent = 0;
+        for (k, ((r, &a), &age)) in self
+            .reach
+            .iter_mut()
+            .zip(&self.active)
+            .zip(&self.age_ns)
+            .enumerate()
+        {
+            *r = if a {
+                0.0
+            } else {
+                alpha * (age as f64 * 1e-9).min(validity_s)
+            };
+            if !a && k < 64 {
+                out.absent |= 1 << k;
+            }
+        }
+        if out.absent != 0 {
+            self.counters.absent_ticks += 1;
+        }
+        self.policy.set_active(&self.active, &self.reach);
 
         // 2. Control points and the current readings.
         let d = self.drive.projection;

@@ -213,6 +213,13 @@ impl Policy {
         self.gain
     }
 
+    /// Which robots take part this step and how far each absent one may have moved since it
+    /// was last seen (see [`StepPlanner::set_active`]: a silent robot becomes a static
+    /// obstacle and leaves the tree; the others go on).
+    pub fn set_active(&mut self, active: &[bool], reach: &[f64]) {
+        self.planner.set_active(active, reach);
+    }
+
     /// The latency (s) the next steps' safety rows account for: the age of the oldest
     /// position plus the delay until the command acts (see [`StepPlanner::set_latency`]).
     /// The controller sets it every tick from the states it used; the simulator, whose

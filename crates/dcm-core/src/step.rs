@@ -111,6 +111,13 @@ pub struct StepPlanner {
     trail: Trail,
     /// Latency (s) of the positions and commands the rows act on ([`StepPlanner::set_latency`]).
     latency: f64,
+    /// Robots in the team this step ([`StepPlanner::set_active`]); the others are static
+    /// obstacles at their last position.
+    active: Vec<bool>,
+    /// How far (m) each absent robot may have moved since its last position.
+    absent_reach: Vec<f64>,
+    /// Robots in `active`.
+    active_count: usize,
     /// The tree has been certified at some step.
     certified_once: bool,
 }
@@ -144,6 +151,9 @@ impl StepPlanner {
             trail: Trail::new(n, 1),
             certified_once: false,
             latency: 0.0,
+            active: vec![true; n],
+            absent_reach: vec![0.0; n],
+            active_count: n,
         }
     }
 
@@ -160,6 +170,30 @@ impl StepPlanner {
         } else {
             0.0
         };
+    }
+
+    /// Which robots take part (graceful degradation: a robot that fell silent). An absent
+    /// robot leaves the candidate graph and the tree, gets u = 0, and is a static obstacle at
+    /// its last position for the others: their collision rows keep R_s + `reach[j]` from it
+    /// (`reach[j]`: how far it may have moved since it was last seen). The others keep their
+    /// tree among themselves (its certificate is Proposition 1's for the smaller team), their
+    /// safety rows and their task. A change of the set empties the certified trail (its
+    /// configurations belong to another team), so the new team starts as a never-certified
+    /// one. Slices of another length are ignored; does not allocate.
+    pub fn set_active(&mut self, active: &[bool], reach: &[f64]) {
+        if active.len() != self.n || reach.len() != self.n {
+            return;
+        }
+        if self.active[..] != *active {
+            self.active.copy_from_slice(active);
+            self.trail.clear();
+            self.certified_once = false;
+            self.invalidate_ranking();
+        }
+        for (r, &v) in self.absent_reach.iter_mut().zip(reach) {
+            *r = if v.is_finite() && v > 0.0 { v } else { 0.0 };
+        }
+        self.active_count = self.active.iter().filter(|&&a| a).count();
     }
 
     /// Sizes the certified trail to `capacity` configurations (allocates; call before the
@@ -257,6 +291,10 @@ impl StepPlanner {
             for j in i + 1..n {
                 let k = i * n + j;
                 self.pair_index[k] = NO_PAIR;
+                if !(self.active[i] && self.active[j]) {
+                    self.rank_valid[k] = false;
+                    continue;
+                }
                 if measured[k] || self.prev_tree[k] || (x[i] - x[j]).norm_squared() <= range2 {
                     self.pair_index[k] = self.pairs.len();
                     self.pairs.push((i, j));
@@ -322,6 +360,11 @@ impl StepPlanner {
             let changed = self.verify_tree(model, x, &report.tree);
             report.exact_links += 2 * self.pending.len();
             t_links += tb.elapsed().as_secs_f64();
+            if self.active_count < n {
+                // The forest spans the team when it has one edge fewer than the team's robots
+                // (absent robots are isolated vertices).
+                report.spanning = report.tree.len() + 1 >= self.active_count;
+            }
             if !changed || report.rounds >= p.tree_rounds.max(1) {
                 break;
             }
@@ -347,11 +390,28 @@ impl StepPlanner {
         let r_obs = p.r_obs + p.alpha * self.latency;
         for i in 0..n {
             for j in 0..i {
-                if can_bind(x[i] - x[j], r_s, 2.0 * reach) {
-                    self.rows
-                        .push(collision_row(i, j, x[i], x[j], r_s, p.gamma));
-                    counts[0] += 1;
+                match (self.active[i], self.active[j]) {
+                    (true, true) => {
+                        if can_bind(x[i] - x[j], r_s, 2.0 * reach) {
+                            self.rows
+                                .push(collision_row(i, j, x[i], x[j], r_s, p.gamma));
+                            counts[0] += 1;
+                        }
+                    }
+                    // An absent robot: a static obstacle, inflated by its reach.
+                    (true, false) | (false, true) => {
+                        let (a, b) = if self.active[i] { (i, j) } else { (j, i) };
+                        let r = r_s + self.absent_reach[b];
+                        if can_bind(x[a] - x[b], r, reach) {
+                            self.rows.push(obstacle_row(a, x[a], x[b], r, p.gamma));
+                            counts[0] += 1;
+                        }
+                    }
+                    (false, false) => {}
                 }
+            }
+            if !self.active[i] {
+                continue;
             }
             for o in obstacles {
                 if can_bind(x[i] - o, r_obs, reach) {
@@ -448,6 +508,14 @@ impl StepPlanner {
             u_ref
         };
         let (outcome, slack) = solve(nominal, &self.rows[..rows_used], p.alpha, &p.qp, u);
+        if self.active_count < n {
+            // Absent robots appear in no row: zeroing their controls changes no one else's.
+            for (ui, &a) in u.iter_mut().zip(&self.active) {
+                if !a {
+                    *ui = Vec2::zeros();
+                }
+            }
+        }
         let t3 = Instant::now();
         report.outcome = Some(outcome);
         report.slack = slack;
@@ -1169,6 +1237,80 @@ mod tests {
         assert!(with >= p.r_s - 1e-6, "with the latency: {with}");
         // Not more conservative than the bound needs: within 2 alpha tau of R_s.
         assert!(with <= p.r_s + 2.0 * p.alpha * tau + 0.02, "{with}");
+    }
+
+    /// Robot 1 falls silent between robot 0 and robot 0's goal. The others (0, 2, 3) keep
+    /// a tree among themselves, robot 1 gets u = 0 and is never in the tree, robot 0 keeps
+    /// R_s + reach from robot 1's last position while it drives toward its goal behind it,
+    /// and every link of the tree of the three stays within the disc. Oracles: the positions
+    /// (a physical invariant) and the disc distances.
+    #[test]
+    fn an_absent_robot_is_an_obstacle_and_the_others_go_on() {
+        let p = ControlParams {
+            hold_task_while_uncertified: true,
+            retrace: true,
+            fallback_range: 0.0,
+            candidate_range: 2.0,
+            ..ControlParams::default()
+        };
+        let n = 4;
+        let measured = vec![false; n * n];
+        let mut x = [
+            Vec2::new(0.0, 0.0),
+            Vec2::new(0.6, 0.02),
+            Vec2::new(-0.5, 0.3),
+            Vec2::new(-0.5, -0.3),
+        ];
+        let goals = [
+            Vec2::new(1.5, 0.0),
+            Vec2::new(0.6, 2.0),
+            Vec2::new(-0.2, 0.8),
+            Vec2::new(-0.2, -0.8),
+        ];
+        let mut planner = StepPlanner::new(n);
+        planner.reserve_trail(1024);
+        let reach = [0.0, 0.05, 0.0, 0.0];
+        planner.set_active(&[true, false, true, true], &reach);
+        let mut model = DiscLinkModel { range: 1.2 };
+        let mut rep = StepReport::default();
+        let mut u = [Vec2::zeros(); 4];
+        let dt = 0.05;
+        let x1 = x[1];
+        let start0 = (x[0] - goals[0]).norm();
+        for k in 0..300 {
+            let u_ref: Vec<Vec2> = (0..n)
+                .map(|i| goal_seeking(x[i], goals[i], 1.0, p.alpha))
+                .collect();
+            planner.step(&mut model, &x, &u_ref, &measured, &[], &p, &mut u, &mut rep);
+            assert_eq!(u[1], Vec2::zeros(), "step {k}");
+            assert!(rep.spanning, "step {k}: the three keep a tree");
+            assert_eq!(rep.tree.len(), 2, "step {k}");
+            assert!(rep.tree.iter().all(|e| e.a != 1 && e.b != 1), "step {k}");
+            for i in 0..n {
+                x[i] += u[i] * dt;
+            }
+            let d01 = (x[0] - x1).norm();
+            assert!(d01 >= p.r_s + reach[1] - 2e-3, "step {k}: {d01}");
+            for e in &rep.tree {
+                let d = (x[e.a] - x[e.b]).norm();
+                assert!(
+                    d <= 1.2 + 2e-3,
+                    "step {k}: tree link {}-{} at {d}",
+                    e.a,
+                    e.b
+                );
+            }
+        }
+        assert_eq!(x[1], x1);
+        assert!(
+            (x[0] - goals[0]).norm() < start0 - 0.1,
+            "robot 0 made progress"
+        );
+        // Back in the team: robot 1 is in the tree again once certified.
+        planner.set_active(&[true; 4], &[0.0; 4]);
+        let u_ref = [Vec2::zeros(); 4];
+        planner.step(&mut model, &x, &u_ref, &measured, &[], &p, &mut u, &mut rep);
+        assert_eq!(rep.tree.len(), 3);
     }
 
     #[test]

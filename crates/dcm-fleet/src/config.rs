@@ -79,6 +79,51 @@ pub struct FleetConfig {
     /// `dcm-keys`); the robots' session counter is kept there too (`fleet.session`). `None` =
     /// the insecure protocol v1 (a bench; the `dcm-fleet` binary asks for `--insecure`).
     pub key_dir: Option<PathBuf>,
+    /// Fault injection: robot `index` sends nothing (no telemetry, no heartbeats) while the
+    /// simulated time is in `[from, to)`; it still hears the base's commands (a robot whose
+    /// WiFi uplink or reporting failed).
+    pub silence: Vec<Silence>,
+}
+
+/// One silenced interval of one robot (`FleetConfig::silence`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Silence {
+    /// Team index of the robot.
+    pub index: usize,
+    /// Simulated time it falls silent.
+    pub from: Duration,
+    /// Simulated time it speaks again.
+    pub to: Duration,
+}
+
+impl Silence {
+    /// Parses `INDEX@FROM-TO` (seconds of simulated time), e.g. `2@8-16`.
+    pub fn parse(s: &str) -> Result<Silence, String> {
+        let bad = || format!("--silence {s:?}: expected INDEX@FROM-TO, seconds (e.g. 2@8-16)");
+        let (i, span) = s.split_once('@').ok_or_else(bad)?;
+        let (a, b) = span.split_once('-').ok_or_else(bad)?;
+        let index = i.trim().parse::<usize>().map_err(|_| bad())?;
+        let secs = |t: &str| -> Result<Duration, String> {
+            let v = t.trim().parse::<f64>().map_err(|_| bad())?;
+            if v.is_finite() && (0.0..1e7).contains(&v) {
+                Ok(Duration::from_secs_f64(v))
+            } else {
+                Err(bad())
+            }
+        };
+        let (from, to) = (secs(a)?, secs(b)?);
+        if to <= from {
+            return Err(format!(
+                "--silence {s:?}: the end must come after the start"
+            ));
+        }
+        Ok(Silence { index, from, to })
+    }
+
+    /// True when robot `index` is silent at simulated time `now`.
+    pub fn covers(&self, index: usize, now: Duration) -> bool {
+        self.index == index && self.from <= now && now < self.to
+    }
 }
 
 impl FleetConfig {
@@ -108,6 +153,7 @@ impl FleetConfig {
             duration: None,
             initial_seq: None,
             key_dir: None,
+            silence: Vec::new(),
         }
     }
 

@@ -220,7 +220,12 @@ impl Fleet {
             self.receive(wall);
             self.team
                 .end_tick(&mut |i, bytes| sent.push((i, bytes.to_vec())));
+            let now = self.team.now();
             for (i, bytes) in sent.drain(..) {
+                if self.cfg.silence.iter().any(|s| s.covers(i, now)) {
+                    // Fault injection: this robot's uplink is down.
+                    continue;
+                }
                 if let Some(link) = self.outbound.get_mut(i) {
                     link.offer(wall, &bytes);
                 }

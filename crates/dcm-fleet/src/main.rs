@@ -82,6 +82,10 @@ struct Args {
     /// Added latency, each direction (ms).
     #[arg(long, default_value_t = 0)]
     delay_ms: u64,
+    /// Fault injection: robot INDEX sends nothing between FROM and TO seconds of simulated
+    /// time (`INDEX@FROM-TO`, repeatable), e.g. `--silence 2@8-16`.
+    #[arg(long, value_parser = dcm_fleet::config::Silence::parse)]
+    silence: Vec<dcm_fleet::config::Silence>,
     /// Seed of the RSSI noise and the fault injection.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -138,6 +142,18 @@ fn config(args: Args) -> Result<FleetConfig> {
     cfg.loss = args.loss;
     cfg.delay = Duration::from_millis(args.delay_ms);
     cfg.seed = args.seed;
+    if let Some(s) = args
+        .silence
+        .iter()
+        .find(|s| s.index >= cfg.scenario.robots.len())
+    {
+        bail!(
+            "--silence: robot index {} is not in the team of {}",
+            s.index,
+            cfg.scenario.robots.len()
+        );
+    }
+    cfg.silence = args.silence;
     cfg.record = args.record;
     cfg.record_every = args.record_every;
     cfg.key_dir = args.key_dir;

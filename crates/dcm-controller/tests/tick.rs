@@ -344,6 +344,9 @@ fn unusable_states_stop_the_team() {
     dead[2].flags = 0; // robot 0 (states are in reverse id order)
     cases.push((Some(dead), StateFault::NotAlive { id: 0 }));
     for (k, (st, fault)) in cases.iter().enumerate() {
+        // Robots never seen before: an unusable state stops the team (a robot seen before
+        // is absent instead, see the next test). A fresh tick per case.
+        tick = Tick::new(&s);
         let input = TickInput {
             now_ns: NOW,
             started: Instant::now(),
@@ -362,7 +365,7 @@ fn unusable_states_stop_the_team() {
                 .iter()
                 .all(|c| c.left == 0 && c.right == 0 && c.flags == command_flags::STOP)
         );
-        assert_eq!(tick.counters().stale_states, k as u64 + 1);
+        assert_eq!(tick.counters().stale_states, 1, "case {k}");
     }
     // Exactly max_state_age old is still usable.
     let fresh = states(NOW - max_age);
@@ -376,6 +379,57 @@ fn unusable_states_stop_the_team() {
     };
     tick.run(&input, &mut out);
     assert_eq!(out.mode, CommandMode::Normal);
+}
+
+/// Graceful degradation: a robot seen before whose state becomes unusable is absent — the
+/// others keep Normal commands, its own command is zero, `absent` names it — and when only
+/// one robot is left the team stops. It rejoins when its state is usable again.
+#[test]
+fn a_robot_seen_before_then_silent_is_absent_and_the_others_go_on() {
+    let s = setup(Method::Dcm);
+    let readings = table();
+    let mut tick = Tick::new(&s);
+    let mut out = TickOutput::new(&s.ids);
+    let run = |tick: &mut Tick, out: &mut TickOutput, st: &[RobotState]| {
+        let input = TickInput {
+            now_ns: NOW,
+            started: Instant::now(),
+            states: Some(st),
+            model: None,
+            readings: &readings,
+            goals: &s.goals,
+        };
+        tick.run(&input, out);
+    };
+    run(&mut tick, &mut out, &states(NOW));
+    assert_eq!(out.mode, CommandMode::Normal);
+    assert_eq!(out.absent, 0);
+    let k0 = s.ids.iter().position(|&id| id == 0).unwrap();
+    let mut dead = states(NOW);
+    for r in dead.iter_mut().filter(|r| r.id == 0) {
+        r.flags = 0;
+    }
+    run(&mut tick, &mut out, &dead);
+    assert_eq!(out.mode, CommandMode::Normal, "{:?}", out.stop);
+    assert_eq!(out.absent, 1 << k0);
+    assert_eq!(out.u[k0], Vec2::zeros());
+    let c0 = out.commands.iter().find(|c| c.id == 0).unwrap();
+    assert_eq!((c0.left, c0.right), (0, 0));
+    assert!(
+        out.tree.iter().all(|e| e[0] != 0 && e[1] != 0),
+        "{:?}",
+        out.tree
+    );
+    assert!(tick.counters().absent_ticks >= 1);
+    // Two of three unusable: the team stops.
+    let mut two = dead.clone();
+    two.retain(|r| r.id != 1);
+    run(&mut tick, &mut out, &two);
+    assert_eq!(out.mode, CommandMode::FallbackStop);
+    // Back: every robot usable again.
+    run(&mut tick, &mut out, &states(NOW));
+    assert_eq!(out.mode, CommandMode::Normal);
+    assert_eq!(out.absent, 0);
 }
 
 #[test]

@@ -165,9 +165,15 @@ impl Policy {
             (Method::Dcm, Planner::Deployed) => spec.max_gp_points.max(1),
             _ => 1,
         };
+        // A team small enough ranks by the exact posterior (its cost is N (N - 1) O(Q^2)
+        // solves per tick; see `LocalParams::exact_ranking_links`).
+        let mut evaluation = spec.evaluation;
+        if n * n.saturating_sub(1) <= evaluation.exact_ranking_links {
+            evaluation.ranking_points = 0;
+        }
         let dense = DenseGpLinkModel::new(spec.barrier, points, batch)
             .with_prior(spec.prior, spec.eps)
-            .with_evaluation(spec.evaluation);
+            .with_evaluation(evaluation);
         let mut planner = StepPlanner::new(n);
         if spec.control.retrace {
             planner.reserve_trail(spec.control.retrace_capacity);

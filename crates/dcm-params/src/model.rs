@@ -175,6 +175,12 @@ pub struct LocalParams {
     /// the nearest in R^4, at most [`MAX_LOCAL`]); 0 builds the rows from the exact
     /// posterior (`dcm_core::gp_dense::DenseGp::exact`, two O(Q^2) triangular solves per link).
     pub row_points: usize,
+    /// A team with at most this many directed links (N (N - 1)) ranks by the exact
+    /// posterior (as `ranking_points = 0`): its ranking then costs N (N - 1) O(Q^2)
+    /// triangular solves per tick, measured 2.2 ms p50 / 4.4 ms p99 at N = 5, Q = 1000 on the
+    /// benchmark machine, and removes the local ranking's progress gap to the exact planner
+    /// (README, "The deployed planner against the exact one"). 0: never.
+    pub exact_ranking_links: usize,
 }
 
 impl LocalParams {
@@ -185,6 +191,9 @@ impl LocalParams {
         }
         if !(self.ranking_radius.is_finite() && self.ranking_radius > 0.0) {
             return Err("ranking_radius must be a positive number of metres".into());
+        }
+        if self.exact_ranking_links > 4096 {
+            return Err("exact_ranking_links must be at most 4096 (a 64-robot team)".into());
         }
         if self.row_points > MAX_LOCAL {
             return Err(format!("row_points must be in 0..={MAX_LOCAL}"));
@@ -199,6 +208,7 @@ impl Default for LocalParams {
             ranking_points: 8,
             ranking_radius: 1.0,
             row_points: MAX_LOCAL,
+            exact_ranking_links: 0,
         }
     }
 }

@@ -64,7 +64,11 @@ pub fn run(
         let mut model = ctrl::link_model(&setup, &packed);
         let mut planner = StepPlanner::new(n);
         let mut report = StepReport::default();
-        let control = setup.spec.control;
+        // The bench rebuilds each step's QP from its rows and its nominal u_ref (zero when
+        // held); the certified trail's walk-back solves another nominal with the safety rows
+        // only, so the trail is off here (the QP's cost is the same kind of problem).
+        let mut control = setup.spec.control;
+        control.retrace = false;
         let s = &env.scenario;
         let mut rng = ChaCha8Rng::seed_from_u64(n as u64);
         let mut x = team.x.clone();

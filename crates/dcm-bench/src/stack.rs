@@ -45,7 +45,9 @@ pub fn scenario_toml(s: &Scenario, name: &str, robots: &[RobotSpec]) -> String {
         "[control]\ngamma = {:?}\nalpha = {:?}\nr_s = {:?}\nr_obs = {:?}\nfallback_range = {:?}\n\
          candidate_range = {:?}\ntree_rounds = {}\nrestore_gamma = {:?}\n\
          hold_task_while_uncertified = {}\nhold_band = {:?}\nhold_local = {}\n\
-         ranking_budget = {}\n\n",
+         ranking_budget = {}\nretrace = {}\nstart_contract_gain = {:?}\n\
+         retrace_hold_start = {}\nretrace_spacing = {:?}\nretrace_capacity = {}\n\
+         retrace_gain = {:?}\n\n",
         c.gamma,
         c.alpha,
         c.r_s,
@@ -57,7 +59,13 @@ pub fn scenario_toml(s: &Scenario, name: &str, robots: &[RobotSpec]) -> String {
         c.hold_task_while_uncertified,
         c.hold_band,
         c.hold_local,
-        c.ranking_budget
+        c.ranking_budget,
+        c.retrace,
+        c.start_contract_gain,
+        c.retrace_hold_start,
+        c.retrace_spacing,
+        c.retrace_capacity,
+        c.retrace_gain
     ));
     t.push_str(&format!(
         "[control.qp]\nmax_iter = {}\ntime_limit = {:?}\ntol = {:?}\nslack_penalty = {:?}\naccept_violation = {:?}\n\n",
@@ -89,8 +97,8 @@ pub fn scenario_toml(s: &Scenario, name: &str, robots: &[RobotSpec]) -> String {
     ));
     let e = &s.evaluation;
     t.push_str(&format!(
-        "[evaluation]\nranking_points = {}\nranking_radius = {:?}\nrow_points = {}\n",
-        e.ranking_points, e.ranking_radius, e.row_points
+        "[evaluation]\nranking_points = {}\nranking_radius = {:?}\nrow_points = {}\nexact_ranking_links = {}\n",
+        e.ranking_points, e.ranking_radius, e.row_points, e.exact_ranking_links
     ));
     t
 }

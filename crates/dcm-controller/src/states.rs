@@ -77,9 +77,41 @@ fn find(states: &[RobotState], id: u16) -> Option<&RobotState> {
     states.iter().find(|r| r.id == id)
 }
 
+/// Robot `id`'s usable state in `states`: its stamp and pose, and its age at `now_ns` (a
+/// stamp from the future has age 0), or why it cannot be used.
+fn usable(
+    states: &[RobotState],
+    id: u16,
+    now_ns: u64,
+    max_age_ns: u64,
+) -> Result<(u64, Pose, u64), StateFault> {
+    let r = find(states, id).ok_or(StateFault::Missing { id })?;
+    if !r.has(robot_flags::ALIVE) {
+        return Err(StateFault::NotAlive { id });
+    }
+    if r.has(robot_flags::STALE) {
+        return Err(StateFault::FlaggedStale { id });
+    }
+    let age = dcm_msgs::age_ns(r.stamp_ns, now_ns);
+    if age > max_age_ns {
+        return Err(StateFault::TooOld {
+            id,
+            age_ms: age / 1_000_000,
+        });
+    }
+    if !(r.x.is_finite() && r.y.is_finite() && r.theta.is_finite()) {
+        return Err(StateFault::NonFinite { id });
+    }
+    let pose = Pose {
+        pos: dcm_core::Vec2::new(r.x, r.y),
+        theta: r.theta,
+    };
+    Ok((r.stamp_ns, pose, age))
+}
+
 /// Writes the axle pose of every team robot (`ids` order) to `poses` and returns the age
-/// (ns) of the oldest one, or reports the first robot whose state cannot be used. `now_ns` and the stamps are `CLOCK_MONOTONIC`; a stamp
-/// from the future has age 0.
+/// (ns) of the oldest one, or reports the first robot whose state cannot be used. `now_ns`
+/// and the stamps are `CLOCK_MONOTONIC`; a stamp from the future has age 0.
 pub fn gather(
     ids: &[u16],
     states: Option<&[RobotState]>,
@@ -90,27 +122,8 @@ pub fn gather(
     let states = states.ok_or(StateFault::NoStates)?;
     let mut oldest = 0;
     for (&id, pose) in ids.iter().zip(poses.iter_mut()) {
-        let r = find(states, id).ok_or(StateFault::Missing { id })?;
-        if !r.has(robot_flags::ALIVE) {
-            return Err(StateFault::NotAlive { id });
-        }
-        if r.has(robot_flags::STALE) {
-            return Err(StateFault::FlaggedStale { id });
-        }
-        let age = dcm_msgs::age_ns(r.stamp_ns, now_ns);
-        if age > max_age_ns {
-            return Err(StateFault::TooOld {
-                id,
-                age_ms: age / 1_000_000,
-            });
-        }
-        if !(r.x.is_finite() && r.y.is_finite() && r.theta.is_finite()) {
-            return Err(StateFault::NonFinite { id });
-        }
-        *pose = Pose {
-            pos: dcm_core::Vec2::new(r.x, r.y),
-            theta: r.theta,
-        };
+        let (_, p, age) = usable(states, id, now_ns, max_age_ns)?;
+        *pose = p;
         oldest = oldest.max(age);
     }
     Ok(oldest)
@@ -141,17 +154,14 @@ pub fn gather_team(
     let mut first_fault = None;
     let mut present = 0;
     for (k, &id) in ids.iter().enumerate() {
-        let one = [id];
-        let mut pose = [Pose::default()];
-        match gather(&one, Some(states), now_ns, max_age_ns, &mut pose) {
-            Ok(age) => {
-                poses[k] = pose[0];
+        match usable(states, id, now_ns, max_age_ns) {
+            Ok((stamp, pose, age)) => {
+                poses[k] = pose;
                 active[k] = true;
                 age_ns[k] = age;
                 oldest = oldest.max(age);
                 present += 1;
-                let stamp = find(states, id).map_or(now_ns, |r| r.stamp_ns);
-                last[k] = Some((stamp, pose[0]));
+                last[k] = Some((stamp, pose));
             }
             Err(fault) => match last[k] {
                 Some((stamp, p)) => {

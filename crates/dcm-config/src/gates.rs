@@ -139,6 +139,26 @@ impl PlausibilityConfig {
         }
     }
 
+    /// The reading gate (RSSI range, then stamp); a rejected reading is counted in `counts`
+    /// under `robot` (the one that reported it). The bridge and ingest both judge readings
+    /// with it.
+    pub fn judge_reading(
+        &self,
+        counts: &mut GateCounts,
+        robot: u16,
+        rssi_db: f64,
+        stamp_ns: u64,
+        now_ns: u64,
+    ) -> Result<(), Implausible> {
+        let r = self
+            .check_rssi(rssi_db)
+            .and_then(|()| self.check_stamp(stamp_ns, now_ns));
+        if let Err(why) = r {
+            counts.count(robot, why);
+        }
+        r
+    }
+
     /// Farthest a robot with top speed `v_max_m_s` may plausibly move in `dt_ns` (m):
     /// `speed_margin * v_max * dt + jump_slack_m`.
     pub fn max_jump_m(&self, v_max_m_s: f64, dt_ns: u64) -> f64 {

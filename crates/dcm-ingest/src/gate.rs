@@ -100,14 +100,13 @@ impl LiveGate {
 
     /// Judges a reading (counted under its receiver, the robot that reported it).
     pub fn reading(&mut self, s: &RssiSample, now_ns: u64) -> Result<(), Implausible> {
-        let r = self
-            .cfg
-            .check_rssi(f64::from(s.rssi_db))
-            .and_then(|()| self.cfg.check_stamp(s.stamp_ns, now_ns));
-        if let Err(why) = r {
-            self.readings.count(s.rx, why);
-        }
-        r
+        self.cfg.judge_reading(
+            &mut self.readings,
+            s.rx,
+            f64::from(s.rssi_db),
+            s.stamp_ns,
+            now_ns,
+        )
     }
 
     /// Poses dropped.

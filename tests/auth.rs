@@ -10,6 +10,7 @@
 //! ground truth `truth.csv`). Then the bridge restarts (a base "reboot"): the robots take its
 //! higher session and move again.
 
+mod common;
 use dcm_bench::stack::Proc;
 use dcm_msgs::ports::{DcmNode, Outbox};
 use dcm_msgs::services::unique_prefix;
@@ -18,45 +19,20 @@ use dcm_wire::{
     Command, Direction, Header, LinkKey, MAX_PACKET, Message, Packet, Telemetry, encode_v2,
 };
 use std::net::{SocketAddr, UdpSocket};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command as Cmd;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-static BUILT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-
-const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+use common::ROOT;
 const N: usize = 5;
 /// The attacker's speed: if a robot ever runs at it, a forged command got through.
 const FORGED_SPEED: i16 = 1000;
 
 /// Builds the binaries with this test's profile and returns their folder.
 fn bins() -> PathBuf {
-    BUILT
-        .get_or_init(|| {
-            let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-            let dir = exe
-                .parent()
-                .and_then(Path::parent)
-                .ok_or("no target dir")?
-                .to_path_buf();
-            let mut cmd = Cmd::new(env!("CARGO"));
-            cmd.arg("build").current_dir(ROOT);
-            if dir.file_name().is_some_and(|n| n == "release") {
-                cmd.arg("--release");
-            }
-            for p in ["dcm-bridge", "dcm-fleet"] {
-                cmd.args(["-p", p]);
-            }
-            let st = cmd.status().map_err(|e| e.to_string())?;
-            if !st.success() {
-                return Err(format!("cargo build failed: {st}"));
-            }
-            Ok(dir)
-        })
-        .clone()
-        .expect("building the binaries")
+    common::built_bins(&["dcm-bridge", "dcm-fleet"])
 }
 
 /// `len` consecutive free UDP ports on 127.0.0.1.

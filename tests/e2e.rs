@@ -6,48 +6,23 @@
 //!
 //! The stacks run one at a time (a lock): each one alone uses both cores of a small machine.
 
+mod common;
 use dcm_bench::stack::Proc;
 use dcm_msgs::ports::DcmNode;
 use dcm_msgs::types::{CommandMode, ControllerStatus, ModelSnapshot, RobotStates, WheelCommands};
 use dcm_msgs::{monotonic_ns, services::unique_prefix};
-use std::path::{Path, PathBuf};
-use std::process::Command;
-use std::sync::{Mutex, OnceLock};
+use std::path::PathBuf;
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 static SERIAL: Mutex<()> = Mutex::new(());
-static BUILT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
 
-const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+use common::ROOT;
 const N: usize = 5;
 
 /// Builds the four binaries with this test's profile and returns their folder.
 fn bins() -> PathBuf {
-    BUILT
-        .get_or_init(|| {
-            let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-            // target/<profile>/deps/e2e-<hash>
-            let dir = exe
-                .parent()
-                .and_then(Path::parent)
-                .ok_or("no target dir")?
-                .to_path_buf();
-            let mut cmd = Command::new(env!("CARGO"));
-            cmd.arg("build").current_dir(ROOT);
-            if dir.file_name().is_some_and(|n| n == "release") {
-                cmd.arg("--release");
-            }
-            for p in ["dcm-ingest", "dcm-controller", "dcm-bridge", "dcm-fleet"] {
-                cmd.args(["-p", p]);
-            }
-            let st = cmd.status().map_err(|e| e.to_string())?;
-            if !st.success() {
-                return Err(format!("cargo build failed: {st}"));
-            }
-            Ok(dir)
-        })
-        .clone()
-        .expect("building the binaries")
+    common::built_bins(&["dcm-ingest", "dcm-controller", "dcm-bridge", "dcm-fleet"])
 }
 
 fn free_udp_block(len: u16) -> u16 {

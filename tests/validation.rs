@@ -7,40 +7,15 @@
 //! or the truth (a start inside an obstacle, outside the map, a disconnected team) are checked
 //! by the controller, ingest and the fleet; the bridge checks every other case.
 
+mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use std::sync::OnceLock;
 
-static BUILT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-
-const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+use common::ROOT;
 
 /// Builds the four binaries with this test's profile and returns their folder.
 fn bins() -> PathBuf {
-    BUILT
-        .get_or_init(|| {
-            let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-            let dir = exe
-                .parent()
-                .and_then(Path::parent)
-                .ok_or("no target dir")?
-                .to_path_buf();
-            let mut cmd = Command::new(env!("CARGO"));
-            cmd.arg("build").current_dir(ROOT);
-            if dir.file_name().is_some_and(|n| n == "release") {
-                cmd.arg("--release");
-            }
-            for p in ["dcm-ingest", "dcm-controller", "dcm-bridge", "dcm-fleet"] {
-                cmd.args(["-p", p]);
-            }
-            let st = cmd.status().map_err(|e| e.to_string())?;
-            if !st.success() {
-                return Err(format!("cargo build failed: {st}"));
-            }
-            Ok(dir)
-        })
-        .clone()
-        .expect("building the binaries")
+    common::built_bins(&["dcm-ingest", "dcm-controller", "dcm-bridge", "dcm-fleet"])
 }
 
 const SITE_DAEMONS: [&str; 3] = ["dcm-controller", "dcm-ingest", "dcm-bridge"];

@@ -215,10 +215,6 @@ impl DenseGp {
         id as u32
     }
 
-    fn kern(&self, a: &GpInput, b: &GpInput) -> f64 {
-        self.sf2 * (-0.5 * dist2(a, b) * self.inv_l2).exp()
-    }
-
     /// The exact posterior of every query (eq. h_mu, h_sigma, gp_derivate), in blocks of the
     /// batch size given to [`DenseGp::new`].
     pub fn exact(&mut self, queries: &[GpInput], out: &mut [Posterior]) {
@@ -347,10 +343,18 @@ impl DenseGp {
     /// Posterior of the GP on the points `idx` only (at most [`MAX_LOCAL`]), each with its own
     /// noise: the exact GP of that subset. Its variance is never below [`DenseGp::exact`]'s.
     pub fn local(&self, xs: &GpInput, idx: &[usize]) -> Posterior {
+        self.local_with(xs, idx, self.sf2, self.inv_l2)
+    }
+
+    /// [`DenseGp::local`] under another squared-exponential kernel (signal variance `sf2`,
+    /// `inv_l2` = 1 / l^2) on the same points, labels and noise: the fine-structure
+    /// component of [`LocalParams::rough_sigma`] uses its variance and gradient.
+    pub fn local_with(&self, xs: &GpInput, idx: &[usize], sf2: f64, inv_l2: f64) -> Posterior {
+        let kern = |a: &GpInput, b: &GpInput| sf2 * (-0.5 * dist2(a, b) * inv_l2).exp();
         let m = idx.len().min(MAX_LOCAL);
         if m == 0 {
             return Posterior {
-                var: self.sf2,
+                var: sf2,
                 ..Posterior::default()
             };
         }
@@ -365,11 +369,11 @@ impl DenseGp {
         let mut k = [0.0f64; S];
         let mut w = [0.0f64; S];
         for c in 0..m {
-            k[c] = self.kern(&pts[c], xs);
+            k[c] = kern(&pts[c], xs);
             w[c] = self.y[idx[c]];
-            a[c * S + c] = self.sf2 + self.noise[idx[c]];
+            a[c * S + c] = sf2 + self.noise[idx[c]];
             for r in c + 1..m {
-                a[c * S + r] = self.kern(&pts[r], &pts[c]);
+                a[c * S + r] = kern(&pts[r], &pts[c]);
             }
         }
         // Right-looking Cholesky in place (column axpys, contiguous and independent).
@@ -416,13 +420,13 @@ impl DenseGp {
             beta[r] = sb / a[r * S + r];
         }
         let mut p = Posterior {
-            var: (self.sf2 - ss).max(0.0),
+            var: (sf2 - ss).max(0.0),
             ..Posterior::default()
         };
         for r in 0..m {
             let xr = &pts[r];
-            let wm = k[r] * w[r] * self.inv_l2;
-            let wv = -2.0 * beta[r] * k[r] * self.inv_l2;
+            let wm = k[r] * w[r] * inv_l2;
+            let wv = -2.0 * beta[r] * k[r] * inv_l2;
             p.mean += k[r] * w[r];
             for d in 0..4 {
                 p.dmean[d] += wm * (xr[d] - xs[d]);
@@ -626,10 +630,28 @@ impl DenseGpLinkModel {
                 .extend(qc.iter().map(|q| link_input(q.tx, q.rx)));
             let post = &mut self.post[..qc.len()];
             self.gp.exact(&self.inputs, post);
-            for ((o, p), q) in oc.iter_mut().zip(post.iter()).zip(qc) {
+            for (((o, p), q), xs) in oc.iter_mut().zip(post.iter_mut()).zip(qc).zip(&self.inputs) {
+                add_fine_structure(&self.gp, &self.local, xs, p);
                 *o = barrier_eval(&self.form, &self.prior, q, p);
             }
         }
+    }
+}
+
+/// Adds the fine structure's local posterior variance ([`LocalParams::rough_sigma`]) and its
+/// gradient to `p` (nothing when it is off).
+pub fn add_fine_structure(gp: &DenseGp, local: &LocalParams, xs: &GpInput, p: &mut Posterior) {
+    if local.rough_sigma <= 0.0 {
+        return;
+    }
+    let mut idx = [0usize; MAX_LOCAL];
+    let len = gp.nearest(xs, local.rough_points, f64::INFINITY, &mut idx);
+    let sr2 = local.rough_sigma * local.rough_sigma;
+    let inv_lr2 = 1.0 / (local.rough_length * local.rough_length);
+    let r = gp.local_with(xs, &idx[..len], sr2, inv_lr2);
+    p.var += r.var;
+    for d in 0..4 {
+        p.dvar[d] += r.dvar[d];
     }
 }
 
@@ -642,7 +664,8 @@ impl LinkModel for DenseGpLinkModel {
                 let len = self
                     .gp
                     .nearest(&xs, self.local.row_points, f64::INFINITY, &mut idx);
-                let p = self.gp.bound(&xs, &idx[..len]);
+                let mut p = self.gp.bound(&xs, &idx[..len]);
+                add_fine_structure(&self.gp, &self.local, &xs, &mut p);
                 *o = barrier_eval(&self.form, &self.prior, q, &p);
             }
             return;
@@ -665,7 +688,8 @@ impl LinkModel for DenseGpLinkModel {
                 self.local.ranking_radius,
                 &mut idx,
             );
-            let p = self.gp.local(&xs, &idx[..len]);
+            let mut p = self.gp.local(&xs, &idx[..len]);
+            add_fine_structure(&self.gp, &self.local, &xs, &mut p);
             *o = barrier_eval(&self.form, &self.prior, q, &p);
         }
     }
@@ -725,6 +749,66 @@ mod tests {
         let mut d = DenseGp::new(cap, batch);
         d.load(&view).unwrap();
         d
+    }
+
+    #[test]
+    fn the_fine_structure_variance_has_its_closed_form_and_its_gradient() {
+        let local = LocalParams {
+            rough_sigma: 2.0,
+            rough_length: 0.07,
+            ..LocalParams::default()
+        };
+        let sr2 = 4.0;
+        // One observation at x0 with noise s2: at x0 the fine component's posterior variance
+        // is sr2 s2 / (sr2 + s2); far from it (50 length scales), its prior sr2.
+        let mut one = OnlineGp::new(GpParams::default(), 8).unwrap();
+        let x0 = [0.5, 0.5, 1.0, 1.0];
+        one.add(x0, 1.0).unwrap();
+        let s2 = one.params().noise_var;
+        let dense = dense_of(&one, 8, 4);
+        let mut at = Posterior::default();
+        add_fine_structure(&dense, &local, &x0, &mut at);
+        assert!((at.var - sr2 * s2 / (sr2 + s2)).abs() < 1e-9, "{}", at.var);
+        let mut far = Posterior::default();
+        add_fine_structure(&dense, &local, &[4.0, 0.5, 1.0, 1.0], &mut far);
+        assert!((far.var - sr2).abs() < 1e-9, "{}", far.var);
+        // Off: nothing added.
+        let mut off = Posterior::default();
+        add_fine_structure(&dense, &LocalParams::default(), &x0, &mut off);
+        assert_eq!(off, Posterior::default());
+        // The gradient of the added variance equals central finite differences, near many
+        // points (the nearest 16 of 200).
+        let gp = filled(5, 200, 200);
+        let dense = dense_of(&gp, 200, 4);
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..20 {
+            let xs = random_input(&mut rng);
+            let mut p = Posterior::default();
+            add_fine_structure(&dense, &local, &xs, &mut p);
+            assert!(p.var > 0.0 && p.var <= sr2 + 1e-12);
+            for d in 0..4 {
+                let h = 1e-6;
+                let (mut a, mut b) = (xs, xs);
+                a[d] += h;
+                b[d] -= h;
+                let (mut pa, mut pb) = (Posterior::default(), Posterior::default());
+                add_fine_structure(&dense, &local, &a, &mut pa);
+                add_fine_structure(&dense, &local, &b, &mut pb);
+                let fd = (pa.var - pb.var) / (2.0 * h);
+                // The nearest set may change between a and b; skip those (rare) cases.
+                if (fd - p.dvar[d]).abs() > 1e-4 * (1.0 + fd.abs()) {
+                    let mut idx = [0usize; MAX_LOCAL];
+                    let mut ia = [0usize; MAX_LOCAL];
+                    let na = dense.nearest(&a, 16, f64::INFINITY, &mut ia);
+                    let nb = dense.nearest(&b, 16, f64::INFINITY, &mut idx);
+                    let mut sa = ia[..na].to_vec();
+                    let mut sb = idx[..nb].to_vec();
+                    sa.sort_unstable();
+                    sb.sort_unstable();
+                    assert_ne!(sa, sb, "dvar {} vs fd {fd}", p.dvar[d]);
+                }
+            }
+        }
     }
 
     #[test]

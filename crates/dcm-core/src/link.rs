@@ -18,6 +18,9 @@ pub struct LinkEval {
     pub grad_tx: Vec2,
     /// dh/dx_j (receiver).
     pub grad_rx: Vec2,
+    /// The model's predicted label mean R_ij - eps (dB) behind `h` (0 for models without
+    /// one: the disc, the oracle).
+    pub mean: f64,
 }
 
 /// One directed link query: transmitter and receiver positions.
@@ -113,6 +116,7 @@ pub fn barrier_eval(
     let (m, gt, gr) = prior.0.label_mean(q.tx, q.rx, prior.1);
     LinkEval {
         h: h + m,
+        mean: p.mean + m,
         grad_tx: Vec2::new(g[0], g[1]) + gt,
         grad_rx: Vec2::new(g[2], g[3]) + gr,
     }
@@ -155,6 +159,7 @@ impl LinkModel for DiscLinkModel {
                 h: self.range * self.range - d.norm_squared(),
                 grad_tx: -2.0 * d,
                 grad_rx: 2.0 * d,
+                mean: 0.0,
             };
         }
     }

@@ -361,6 +361,7 @@ impl Policy {
             (_, ModelInput::None | ModelInput::Snapshot(_)) => Links::Dense(&mut self.dense),
         };
         // 5. The planner.
+        self.planner.set_readings(input.readings, self.spec.eps);
         self.planner.step(
             &mut links,
             x,

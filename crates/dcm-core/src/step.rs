@@ -118,6 +118,13 @@ pub struct StepPlanner {
     absent_reach: Vec<f64>,
     /// Robots in `active`.
     active_count: usize,
+    /// The residual guard ([`ControlParams::residual_window`]): `resid[i * n + j]`, the
+    /// exponential average of the model's over-prediction mu - (R - eps) of link i -> j
+    /// (dB) over its readings while it was a tree link.
+    resid: Vec<f64>,
+    /// This step's readings, `readings[i * n + j]` minus eps (NaN: none), from
+    /// [`StepPlanner::set_readings`].
+    readings: Vec<f64>,
     /// The tree has been certified at some step.
     certified_once: bool,
 }
@@ -154,6 +161,48 @@ impl StepPlanner {
             active: vec![true; n],
             absent_reach: vec![0.0; n],
             active_count: n,
+            resid: vec![0.0; n * n],
+            readings: vec![f64::NAN; n * n],
+        }
+    }
+
+    /// This step's readings (`readings[i * n + j]`: R of i -> j in dB, NaN when there is
+    /// none) for the residual guard ([`ControlParams::residual_window`]); without a call a
+    /// step sees none. No allocation.
+    pub fn set_readings(&mut self, readings: &[f64], eps: f64) {
+        for (r, &y) in self.readings.iter_mut().zip(readings) {
+            *r = y - eps;
+        }
+    }
+
+    /// The residual guard's correction of link i -> j (dB, >= 0).
+    fn guard(&self, i: usize, j: usize) -> f64 {
+        self.resid[i * self.n + j].max(0.0)
+    }
+
+    /// Subtracts the residual guard's correction from both directions of pair (i, j).
+    fn apply_guard(&self, i: usize, j: usize, e: &mut [LinkEval]) {
+        e[0].h -= self.guard(i, j);
+        e[1].h -= self.guard(j, i);
+    }
+
+    /// Updates the residual guard with this step's readings of the tree's links: the mean
+    /// the model predicted at these positions against what was measured there.
+    fn learn_residuals(&mut self, tree: &[Edge], window: f64) {
+        let n = self.n;
+        let a = 1.0 / window.max(1.0);
+        for e in tree {
+            let k = self.pair_index[e.a * n + e.b];
+            if k == NO_PAIR || !self.is_exact[k] {
+                continue;
+            }
+            for (t, (tx, rx)) in [(e.a, e.b), (e.b, e.a)].into_iter().enumerate() {
+                let y = self.readings[tx * n + rx];
+                if y.is_finite() {
+                    let r = &mut self.resid[tx * n + rx];
+                    *r += a * ((self.exact[2 * k + t].mean - y) - *r);
+                }
+            }
         }
     }
 
@@ -320,6 +369,14 @@ impl StepPlanner {
             };
             self.rank_amortized(model, x, budget);
         }
+        if p.residual_window > 0.0 {
+            for k in 0..m {
+                let (i, j) = self.pairs[k];
+                let mut e = [self.ranked[2 * k], self.ranked[2 * k + 1]];
+                self.apply_guard(i, j, &mut e);
+                self.ranked[2 * k..2 * k + 2].copy_from_slice(&e);
+            }
+        }
         report.ranked_links = self.queries.len();
         self.is_exact.clear();
         self.exact.clear();
@@ -357,7 +414,7 @@ impl StepPlanner {
             report.rounds += 1;
             t_tree += ta.elapsed().as_secs_f64();
             let tb = Instant::now();
-            let changed = self.verify_tree(model, x, &report.tree);
+            let changed = self.verify_tree(model, x, &report.tree, p.residual_window > 0.0);
             report.exact_links += 2 * self.pending.len();
             t_links += tb.elapsed().as_secs_f64();
             if self.active_count < n {
@@ -441,6 +498,7 @@ impl StepPlanner {
                         h: hd,
                         grad_tx: -2.0 * d,
                         grad_rx: 2.0 * d,
+                        mean: 0.0,
                     };
                     self.rows.push(connectivity_row(e.a, e.b, &disc, p.gamma));
                     counts[2] += 1;
@@ -521,6 +579,9 @@ impl StepPlanner {
         report.slack = slack;
         report.rows = counts;
         report.min_tree_h = min_h;
+        if p.residual_window > 0.0 {
+            self.learn_residuals(&report.tree, p.residual_window);
+        }
         report.times = StageTimes {
             links: t_links,
             tree: t_tree,
@@ -600,6 +661,7 @@ impl StepPlanner {
         model: &mut M,
         x: &[Vec2],
         tree: &[Edge],
+        guard: bool,
     ) -> bool {
         let n = self.n;
         self.pending.clear();
@@ -627,6 +689,14 @@ impl StepPlanner {
         model.eval(&self.pending_q, &mut self.pending_e);
         let cert = |e: &[LinkEval]| e[0].h >= 0.0 && e[1].h >= 0.0;
         let mut changed = false;
+        if guard {
+            for (t, &k) in self.pending.iter().enumerate() {
+                let (i, j) = self.pairs[k];
+                let mut e = [self.pending_e[2 * t], self.pending_e[2 * t + 1]];
+                self.apply_guard(i, j, &mut e);
+                self.pending_e[2 * t..2 * t + 2].copy_from_slice(&e);
+            }
+        }
         for (t, &k) in self.pending.iter().enumerate() {
             let ex = &self.pending_e[2 * t..2 * t + 2];
             changed |= cert(ex) != cert(&self.ranked[2 * k..2 * k + 2]);
@@ -732,6 +802,7 @@ mod tests {
                     + self.a_rx.dot(&q.rx),
                 grad_tx: self.a_tx,
                 grad_rx: self.a_rx,
+                ..LinkEval::default()
             }
         }
     }
@@ -750,6 +821,7 @@ mod tests {
                     h: self.c - 1.0 + self.a_tx.dot(&q.tx) + self.a_rx.dot(&q.rx),
                     grad_tx: self.a_tx,
                     grad_rx: self.a_rx,
+                    ..LinkEval::default()
                 };
             }
             self.ranked.extend_from_slice(q);
@@ -960,6 +1032,79 @@ mod tests {
                 assert!(rep.spanning && certified(&rep), "trial {trial}");
             }
         }
+    }
+
+    /// Every link certified: predicted mean `mean` dB above eps, h = `mean` - 2 (a flat
+    /// lower bound), no gradient.
+    struct Flat {
+        mean: f64,
+    }
+
+    impl LinkModel for Flat {
+        fn eval(&mut self, q: &[LinkQuery], out: &mut [LinkEval]) {
+            for o in out.iter_mut().take(q.len()) {
+                *o = LinkEval {
+                    h: self.mean - 2.0,
+                    mean: self.mean,
+                    ..LinkEval::default()
+                };
+            }
+        }
+    }
+
+    #[test]
+    fn the_residual_guard_withdraws_a_certificate_the_readings_contradict() {
+        // Two robots; the model certifies the link (mean 3 dB above eps, h = 1 dB). When the
+        // readings sit 3 dB below the predicted mean (at eps), the guard's average
+        // over-prediction after k readings with window W is 3 (1 - (1 - 1/W)^k): it passes h =
+        // 1 dB at the first k with (1 - 1/W)^k < 2/3, and from then on the task is held.
+        // Readings that agree with the mean never withdraw it; the guard off never does.
+        let x = [Vec2::new(0.0, 0.0), Vec2::new(0.5, 0.0)];
+        let u_ref = [Vec2::new(-0.1, 0.0), Vec2::new(0.1, 0.0)];
+        let eps = -25.0;
+        let window = 10.0;
+        let first_held = |p: &ControlParams, reading: f64| {
+            let mut planner = StepPlanner::new(2);
+            let mut model = Flat { mean: 3.0 };
+            let mut u = [Vec2::zeros(); 2];
+            let mut rep = StepReport::default();
+            let readings = [f64::NAN, reading, reading, f64::NAN];
+            for k in 0..100 {
+                planner.set_readings(&readings, eps);
+                planner.step(
+                    &mut model,
+                    &x,
+                    &u_ref,
+                    &[false, true, true, false],
+                    &[],
+                    p,
+                    &mut u,
+                    &mut rep,
+                );
+                if rep.task_held {
+                    return Some(k);
+                }
+            }
+            None
+        };
+        let p = ControlParams {
+            hold_task_while_uncertified: true,
+            residual_window: window,
+            fallback_range: 0.0,
+            ..ControlParams::default()
+        };
+        // The guard learns after each step, so step k sees k readings.
+        let expect = (0..100)
+            .find(|&k| (1.0 - 1.0 / window).powi(k) < 2.0 / 3.0)
+            .map(|k| k as usize);
+        assert_eq!(first_held(&p, eps), expect);
+        assert_eq!(first_held(&p, eps + 3.0), None);
+        assert_eq!(first_held(&p, eps + 5.0), None);
+        let off = ControlParams {
+            residual_window: 0.0,
+            ..p
+        };
+        assert_eq!(first_held(&off, eps), None);
     }
 
     #[test]

@@ -80,6 +80,14 @@ pub struct ControlParams {
     /// Largest gain (1/s) of the retrace's approach to the next configuration: 1/dt reaches
     /// it in one step.
     pub retrace_gain: f64,
+    /// The live check of the model against the readings (`dcm_core::step`, "residual
+    /// guard"): every tree link's reading is compared with the mean the model predicted for
+    /// it at the positions it was taken (before the model learns it), and an exponential
+    /// average of the over-prediction, mu - (R - eps), over this many readings is subtracted
+    /// from the link's h when positive. A model whose mean lags the field where the team
+    /// moves (the smooth kernel over a field with finer structure) then loses its
+    /// certificate within a few readings. 0: off.
+    pub residual_window: f64,
 }
 
 impl ControlParams {
@@ -115,6 +123,7 @@ impl Default for ControlParams {
             retrace_spacing: 0.01,
             retrace_capacity: 8192,
             retrace_gain: 20.0,
+            residual_window: 0.0,
         }
     }
 }

@@ -181,6 +181,20 @@ pub struct LocalParams {
     /// benchmark machine, and removes the local ranking's progress gap to the exact planner
     /// (README, "The deployed planner against the exact one"). 0: never.
     pub exact_ranking_links: usize,
+    /// Standard deviation (dB) of the field's fine structure, the part of the truth the
+    /// smooth kernel (length `gp.length`) cannot represent: the variation between survey
+    /// points that another interpolation of the same data resolves differently. Every
+    /// barrier adds the posterior variance of a zero-mean component with this prior
+    /// standard deviation and length scale `rough_length`, conditioned on the
+    /// `rough_points` active points nearest to the link (their own noise): it is small
+    /// where the team has measured many times and grows within centimetres of it, so the
+    /// certificate no longer extends the smooth model's confidence over ground the team has
+    /// not measured. 0: off.
+    pub rough_sigma: f64,
+    /// Length scale (m, in R^4) of the fine structure.
+    pub rough_length: f64,
+    /// Points of the fine structure's local posterior (at most [`MAX_LOCAL`]).
+    pub rough_points: usize,
 }
 
 impl LocalParams {
@@ -198,6 +212,15 @@ impl LocalParams {
         if self.row_points > MAX_LOCAL {
             return Err(format!("row_points must be in 0..={MAX_LOCAL}"));
         }
+        if !(self.rough_sigma.is_finite() && (0.0..=20.0).contains(&self.rough_sigma)) {
+            return Err("rough_sigma must be in 0..=20 dB".into());
+        }
+        if !(self.rough_length.is_finite() && self.rough_length > 0.0 && self.rough_length <= 5.0) {
+            return Err("rough_length must be in (0, 5] m".into());
+        }
+        if self.rough_points == 0 || self.rough_points > MAX_LOCAL {
+            return Err(format!("rough_points must be in 1..={MAX_LOCAL}"));
+        }
         Ok(())
     }
 }
@@ -209,6 +232,9 @@ impl Default for LocalParams {
             ranking_radius: 1.0,
             row_points: MAX_LOCAL,
             exact_ranking_links: 0,
+            rough_sigma: 0.0,
+            rough_length: 0.07,
+            rough_points: 16,
         }
     }
 }

@@ -246,6 +246,12 @@ impl Scenario {
         if c.qp.max_iter == 0 {
             return bad("control.qp.max_iter", "must be >= 1".into());
         }
+        if !(c.residual_window.is_finite() && (0.0..=100_000.0).contains(&c.residual_window)) {
+            return bad(
+                "control.residual_window",
+                "must be in 0..=100000 readings (0: off)".into(),
+            );
+        }
         let w = self.task.warmup_s;
         if !(w.is_finite() && (0.0..=MAX_WARMUP_S).contains(&w)) {
             return bad(

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use dcm_sim::run::{DEFAULT_PUBLISH_HZ, RunMethod, build_env, run_with, truth_of};
+use dcm_sim::run::{DEFAULT_PUBLISH_HZ, RunMethod, build_env_with, run_with, truth_of};
 use dcm_sim::{csv, plot, sweep};
 use dcm_world::World;
 use dcm_world::scenario::{Scenario, ScenarioExt};
@@ -21,6 +21,11 @@ struct Cli {
     /// `ingest.publish_hz`).
     #[arg(long, global = true, default_value_t = DEFAULT_PUBLISH_HZ)]
     publish_hz: f64,
+    /// Another interpolation of the same data as the smooth truth: the kernel bandwidths
+    /// over transmitter and receiver positions, in metres (`BW_TX,BW_RX`; default 0.2,0.1).
+    /// The readings, the oracle, the random starts and the judge all use it.
+    #[arg(long, global = true, value_delimiter = ',')]
+    truth_bw: Option<Vec<f64>>,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -130,7 +135,14 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     let dir = cli.world.unwrap_or_else(dcm_world::default_world_dir);
     let world = World::load(&dir).with_context(|| format!("loading world {}", dir.display()))?;
-    let env = build_env(&world)?;
+    let mut truth_cfg = dcm_world::SmoothConfig::default();
+    if let Some(bw) = &cli.truth_bw {
+        let [tx, rx] = bw[..] else {
+            anyhow::bail!("--truth-bw takes two bandwidths, BW_TX,BW_RX (m)");
+        };
+        (truth_cfg.bw_tx, truth_cfg.bw_rx) = (tx, rx);
+    }
+    let env = build_env_with(&world, truth_cfg)?;
     match cli.cmd {
         Cmd::Experiment {
             scenario,
@@ -219,7 +231,7 @@ fn main() -> Result<()> {
                 } else {
                     let wd =
                         World::load(w).with_context(|| format!("loading world {}", w.display()))?;
-                    Some(build_env(&wd)?)
+                    Some(build_env_with(&wd, truth_cfg)?)
                 };
                 let e = wenv.as_ref().unwrap_or(&env);
                 t.extend(sweep::sweep(

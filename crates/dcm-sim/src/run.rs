@@ -527,11 +527,17 @@ pub fn largest_safe_disc(
 
 /// Builds the environment of a world folder.
 pub fn build_env(world: &dcm_world::World) -> anyhow::Result<Env> {
-    let smooth = SmoothTruth::new(
-        &world.dataset,
-        &world.map,
-        dcm_world::SmoothConfig::default(),
-    )?;
+    build_env_with(world, dcm_world::SmoothConfig::default())
+}
+
+/// [`build_env`] with another interpolation of the same data as the smooth truth (kernel
+/// bandwidths `truth.bw_tx`, `truth.bw_rx`): the readings, the oracle, the random teams' starts
+/// and the judge all use it, so a run is judged by the field its readings come from.
+pub fn build_env_with(
+    world: &dcm_world::World,
+    truth: dcm_world::SmoothConfig,
+) -> anyhow::Result<Env> {
+    let smooth = SmoothTruth::new(&world.dataset, &world.map, truth)?;
     let nearest = NearestTruth::new(&world.dataset)?;
     let reading = ReadingModel::new(&world.dataset, smooth.clone(), dcm_world::DEFAULT_READING_K)?;
     Ok(Env {

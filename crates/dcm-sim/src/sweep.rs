@@ -149,7 +149,7 @@ pub fn sweep(
             let robots = random_team(
                 n,
                 &env.map,
-                &env.smooth,
+                crate::run::truth_of(env, base),
                 base.data.eps,
                 base.control.r_s,
                 base.obstacle_radius() + 0.02,
@@ -160,7 +160,7 @@ pub fn sweep(
             s.name = format!("sweep-n{n}-t{t}");
             s.robots = robots;
             s.seed = seed;
-            s.validate(&env.map, &env.smooth)
+            s.validate(&env.map, crate::run::truth_of(env, &s))
                 .with_context(|| format!("generated team n={n} trial={t}"))?;
             for m in methods {
                 jobs.push((n, t, *m, s.clone()));

@@ -1,0 +1,118 @@
+//! Re-runs sweep trials (team size, trial indices...) with DCM and prints, every 40 steps,
+//! the tree's weakest directed link: its h and its smooth-truth margin R - eps, and the
+//! weakest true margin of the start's best spanning tree (the maximin tree under the truth).
+use dcm_world::RssiField;
+use dcm_world::scenario::{Scenario, random_team};
+use rand::SeedableRng;
+fn main() -> anyhow::Result<()> {
+    let a: Vec<usize> = std::env::args()
+        .skip(1)
+        .filter_map(|s| s.parse().ok())
+        .collect();
+    let n = a[0];
+    let w = dcm_world::World::load(&dcm_world::default_world_dir())?;
+    let mut cfg = dcm_world::SmoothConfig::default();
+    if let Ok(v) = std::env::var("DCM_TRUTH_BW") {
+        let b: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
+        (cfg.bw_tx, cfg.bw_rx) = (b[0], b[1]);
+    }
+    let every: usize = std::env::var("DCM_EVERY")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(60);
+    let from: usize = std::env::var("DCM_FROM")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0);
+    let to: usize = std::env::var("DCM_TO")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(100000);
+    let env = dcm_sim::run::build_env_with(&w, cfg)?;
+    for &t in &a[1..] {
+        let mut s = Scenario::load(std::path::Path::new(
+            &std::env::var("DCM_SCEN").unwrap_or("config/paper-5.toml".into()),
+        ))?;
+        let seed = 1000 * n as u64 + t as u64;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        s.robots = random_team(
+            n,
+            &env.map,
+            &env.smooth,
+            s.data.eps,
+            s.control.r_s,
+            s.obstacle_radius() + 0.02,
+            &mut rng,
+        )
+        .unwrap();
+        s.seed = seed;
+        let eps = s.data.eps;
+        let x0: Vec<dcm_core::Vec2> = s
+            .robots
+            .iter()
+            .map(|r| dcm_core::Vec2::new(r.start[0], r.start[1]))
+            .collect();
+        // Maximin spanning tree margin (bottleneck) of the start under the truth: Kruskal on -margin.
+        let mut e = vec![];
+        for i in 0..n {
+            for j in i + 1..n {
+                let m =
+                    (env.smooth.rssi(x0[i], x0[j]) - eps).min(env.smooth.rssi(x0[j], x0[i]) - eps);
+                e.push((m, i, j));
+            }
+        }
+        e.sort_by(|a, b| b.0.partial_cmp(&a.0).unwrap());
+        let mut comp: Vec<usize> = (0..n).collect();
+        let mut bottleneck = f64::INFINITY;
+        for (m, i, j) in e {
+            let (ci, cj) = (comp[i], comp[j]);
+            if ci != cj {
+                bottleneck = bottleneck.min(m);
+                for c in comp.iter_mut() {
+                    if *c == cj {
+                        *c = ci;
+                    }
+                }
+            }
+        }
+        let r = dcm_sim::run::run(&env, &s, dcm_sim::run::RunMethod::DCM)?;
+        let prog =
+            (r.records[0].goal_dist - r.records.last().unwrap().goal_dist) / r.records[0].goal_dist;
+        println!(
+            "trial {t}: start maximin tree true margin {bottleneck:.2} dB, progress {prog:.2}"
+        );
+        for rec in r
+            .records
+            .iter()
+            .skip(from)
+            .take(to.saturating_sub(from))
+            .step_by(every)
+        {
+            let mut worst = (f64::INFINITY, 0.0, 0, 0);
+            for (e, (hab, hba)) in rec.report.tree.iter().zip(&rec.report.tree_h) {
+                let tab = env.smooth.rssi(rec.x[e.a], rec.x[e.b]) - eps;
+                let tba = env.smooth.rssi(rec.x[e.b], rec.x[e.a]) - eps;
+                let (h, tr) = if hab < hba { (*hab, tab) } else { (*hba, tba) };
+                if h < worst.0 {
+                    worst = (h, tr, e.a, e.b);
+                }
+            }
+            println!(
+                "  step {:3} held {} retr {} min h {:6.2} (truth {:5.2}) on {}-{} gp {} l2 {:.2} tree margin {:.2} |u| {:.3} false-cert {}",
+                rec.step,
+                rec.report.task_held as u8,
+                rec.report.retracing as u8,
+                worst.0,
+                worst.1,
+                worst.2,
+                worst.3,
+                rec.gp_size,
+                rec.lambda2_smooth,
+                rec.tree_truth_margin,
+                rec.u.iter().map(|u| u.norm()).fold(0.0, f64::max),
+                rec.false_certified
+            );
+        }
+    }
+    Ok(())
+}

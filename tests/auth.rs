@@ -148,13 +148,18 @@ fn fleet_counter(summary: &str, id: usize, name: &str) -> u64 {
         .unwrap_or(0)
 }
 
-/// The sum of `name=<n>` over the bridge's once-per-second summary lines.
+/// The sum of `name=<n>` over the bridge's once-per-second summary lines (`name` whole: `old`
+/// is not `too_old`).
 fn bridge_counter(log: &str, name: &str) -> u64 {
+    let key = format!("{name}=");
     log.lines()
         .filter(|l| l.contains("robots alive"))
         .filter_map(|l| {
-            let at = l.find(&format!("{name}="))?;
-            l[at + name.len() + 1..]
+            let at = l.match_indices(&key).find_map(|(at, _)| {
+                let before = l[..at].chars().next_back();
+                (!before.is_some_and(|c| c.is_ascii_alphanumeric() || c == '_')).then_some(at)
+            })?;
+            l[at + key.len()..]
                 .split(|c: char| !c.is_ascii_digit())
                 .next()?
                 .parse::<u64>()

@@ -3,8 +3,9 @@
 //!
 //! Each iteration (period `1 / bridge.rate_hz`):
 //! 1. until the iteration's deadline, receive datagrams (each wait bounded by the deadline) and
-//!    hand each to the robot table; accepted Telemetry updates the pose source and yields RSSI
-//!    samples;
+//!    hand each to the robot table; accepted Telemetry passes the plausibility gate
+//!    ([`TelemetryGate`]): a plausible pose updates the pose source, each plausible RSSI reading
+//!    becomes a sample, implausible ones are counted per robot and reason and dropped;
 //! 2. poll the newest `WheelCommands` (non-blocking), read the clock, ask the gate, and send
 //!    each robot a Command or a Stop;
 //! 3. every 200 ms, a Heartbeat to each robot;
@@ -26,7 +27,7 @@ use crate::batch::{RssiBatcher, fill_batch};
 use crate::convert::{fill_states, rssi_samples};
 use crate::counters::{BridgeCounters, summary_line};
 use crate::error::BridgeError;
-use crate::gate::{CommandGate, GateDecision, RobotAction, StopCause};
+use crate::gate::{CommandGate, GateDecision, RobotAction, StopCause, TelemetryGate};
 use crate::ipc::IpcPorts;
 use crate::net::{Recv, UdpLink};
 use crate::outbound::Outbound;
@@ -59,6 +60,7 @@ pub struct Bridge<P: PoseSource = TelemetryPose> {
     ipc: IpcPorts,
     table: RobotTable,
     poses: P,
+    telemetry_gate: TelemetryGate,
     gate: CommandGate,
     out: Outbound,
     rssi: RssiBatcher,
@@ -89,7 +91,15 @@ impl<P: PoseSource> Bridge<P> {
         let link = UdpLink::bind(settings.listen)?;
         let ipc = IpcPorts::open(&settings.ipc_prefix)?;
         let now = monotonic_ns();
+        // Ids are 0..n in a site; a hand-built table may skip some: cover the largest.
+        let ids = settings
+            .robots
+            .iter()
+            .map(|r| usize::from(r.id) + 1)
+            .max()
+            .unwrap_or(0);
         Ok(Self {
+            telemetry_gate: TelemetryGate::new(&settings.plausibility, ids),
             table,
             gate: CommandGate::new(settings.command_timeout_ms, settings.command_validity_ms),
             out,
@@ -126,6 +136,11 @@ impl<P: PoseSource> Bridge<P> {
     /// The robot table.
     pub fn robots(&self) -> &RobotTable {
         &self.table
+    }
+
+    /// The plausibility gate (its counters, also in [`BridgeCounters`]).
+    pub fn telemetry_gate(&self) -> &TelemetryGate {
+        &self.telemetry_gate
     }
 
     /// Runs until `life` asks for shutdown, then stops every robot and returns the counters.
@@ -200,7 +215,21 @@ impl<P: PoseSource> Bridge<P> {
                 let Some(id) = self.table.robots().get(index).map(|r| r.id) else {
                     return;
                 };
-                self.poses.update(id, &telemetry, rx_ns);
+                let gate = &mut self.telemetry_gate;
+                // An implausible pose is counted and never replaces the last plausible one.
+                if let Err(why) = gate.update_pose(&mut self.poses, id, &telemetry, rx_ns) {
+                    let n = gate.pose_counts().get(id, why);
+                    if worth_logging(n) {
+                        warn!(
+                            robot = id,
+                            reason = why.as_str(),
+                            count = n,
+                            x = telemetry.x_m,
+                            y = telemetry.y_m,
+                            "implausible pose dropped"
+                        );
+                    }
+                }
                 let table = &self.table;
                 let rssi = &mut self.rssi;
                 let mut overflow = 0u64;
@@ -210,7 +239,22 @@ impl<P: PoseSource> Bridge<P> {
                     rx_ns,
                     |peer| table.knows(peer),
                     |s| {
-                        if !rssi.push(s) {
+                        // Implausible readings are counted under the reporting robot and never
+                        // forwarded.
+                        if let Err(why) = gate.reading(&s, rx_ns) {
+                            let n = gate.reading_counts().get(id, why);
+                            if worth_logging(n) {
+                                warn!(
+                                    robot = id,
+                                    peer = s.tx,
+                                    reason = why.as_str(),
+                                    count = n,
+                                    rssi_dbm = s.rssi_db,
+                                    age_ns = rx_ns.saturating_sub(s.stamp_ns),
+                                    "implausible RSSI reading dropped"
+                                );
+                            }
+                        } else if !rssi.push(s) {
                             overflow += 1;
                         }
                     },
@@ -250,6 +294,7 @@ impl<P: PoseSource> Bridge<P> {
         };
         self.counters.commands_received = self.ipc.commands.accepted();
         self.counters.commands_rejected = self.ipc.commands.rejected();
+        self.sync_gate_counts();
         // Read the clock after polling: a message published meanwhile is not "from the future".
         let now = monotonic_ns();
         let msg = if polled {
@@ -362,6 +407,7 @@ impl<P: PoseSource> Bridge<P> {
         info!("shutting down: stopping every robot");
         self.stop_all_robots(SHUTDOWN_STOP_ROUNDS);
         self.send_heartbeats(monotonic_ns(), Some(NodeState::ShuttingDown));
+        self.sync_gate_counts();
         let c = &self.counters;
         info!(
             telemetry = c.telemetry,
@@ -370,8 +416,17 @@ impl<P: PoseSource> Bridge<P> {
             states_published = c.states_published,
             rssi_samples = c.rssi_samples,
             rejected = c.rx.rejected(),
+            implausible_poses = c.gated_poses.total(),
+            implausible_readings = c.gated_readings.total(),
             "bridge stopped"
         );
+        info!("totals: {}", c.totals_line());
+    }
+
+    /// Copies the gate's drop counts into the counters (once per iteration, not per packet).
+    fn sync_gate_counts(&mut self) {
+        self.counters.gated_poses = *self.telemetry_gate.pose_counts();
+        self.counters.gated_readings = *self.telemetry_gate.reading_counts();
     }
 
     /// Re-reads the site file; applies the run-time-safe settings.
@@ -409,6 +464,7 @@ impl<P: PoseSource> Bridge<P> {
 
     /// The once-per-second summary line (and IPC connection refresh).
     fn summary(&mut self, now: u64, life: &mut dyn Lifecycle) {
+        self.sync_gate_counts();
         let secs = (now.saturating_sub(self.last_summary_ns)) as f64 / 1e9;
         let delta = self.counters.since(&self.last_summary);
         let alive = self.table.alive_count(now);
@@ -478,6 +534,12 @@ fn link_for(settings: &BridgeSettings) -> Result<(RobotTable, Outbound), BridgeE
         RobotTable::authenticated(&settings.robots, keys.clone()),
         Outbound::authenticated(keys, session),
     ))
+}
+
+/// Whether the `n`-th drop of a reason for a robot is logged: the first, then every 1000th
+/// (all are counted).
+fn worth_logging(n: u64) -> bool {
+    n == 1 || n.is_multiple_of(1000)
 }
 
 /// Logs when the gate switches between forwarding and stopping (or changes its stop cause).

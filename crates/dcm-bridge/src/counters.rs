@@ -1,5 +1,6 @@
 //! The bridge's counters and the once-per-second summary line.
 
+use dcm_config::{GateCounts, Implausible};
 use dcm_wire::RxCounters;
 
 use crate::gate::StopCause;
@@ -39,6 +40,11 @@ pub struct BridgeCounters {
     pub rssi_rejected: u64,
     /// RSSI samples lost: a failed publish or too many waiting.
     pub rssi_lost: u64,
+    /// Poses the plausibility gate dropped, per robot and reason.
+    pub gated_poses: GateCounts,
+    /// RSSI readings the plausibility gate dropped (never forwarded), per reporting robot and
+    /// reason.
+    pub gated_readings: GateCounts,
     /// Failed IPC publishes (states or RSSI).
     pub publish_errors: u64,
     /// Failed IPC polls of the command subscriber.
@@ -103,6 +109,8 @@ impl BridgeCounters {
             rssi_samples: d(self.rssi_samples, earlier.rssi_samples),
             rssi_rejected: d(self.rssi_rejected, earlier.rssi_rejected),
             rssi_lost: d(self.rssi_lost, earlier.rssi_lost),
+            gated_poses: self.gated_poses.since(&earlier.gated_poses),
+            gated_readings: self.gated_readings.since(&earlier.gated_readings),
             publish_errors: d(self.publish_errors, earlier.publish_errors),
             poll_errors: d(self.poll_errors, earlier.poll_errors),
             commands_received: d(self.commands_received, earlier.commands_received),
@@ -141,6 +149,40 @@ impl BridgeCounters {
         join_nonzero(&pairs)
     }
 
+    /// The totals since start, for the exit log: every counter of the summary line as a count,
+    /// and the plausibility drops robot by robot.
+    pub fn totals_line(&self) -> String {
+        let by_robot = |g: &GateCounts| {
+            if g.total() == 0 {
+                "none".to_string()
+            } else {
+                g.describe_robots()
+            }
+        };
+        format!(
+            "telemetry {}; commands {}; stops {} ({}); states {}; rssi samples {} (rejected {}, \
+             lost {}); rejects {} ({}); lost seq {}; implausible poses {} ({}) [{}]; \
+             implausible readings {} ({}) [{}]",
+            self.telemetry,
+            self.commands_sent,
+            self.stops_total(),
+            self.stops_text(),
+            self.states_published,
+            self.rssi_samples,
+            self.rssi_rejected,
+            self.rssi_lost,
+            self.rx.rejected().saturating_add(self.commands_rejected),
+            self.rejects_text(),
+            self.rx.lost,
+            self.gated_poses.total(),
+            gate_text(&self.gated_poses),
+            by_robot(&self.gated_poses),
+            self.gated_readings.total(),
+            gate_text(&self.gated_readings),
+            by_robot(&self.gated_readings),
+        )
+    }
+
     /// The non-zero stop causes as `cause=n` pairs (`none` if there are none).
     pub fn stops_text(&self) -> String {
         let pairs: Vec<(&str, u64)> = StopCause::ALL
@@ -149,6 +191,15 @@ impl BridgeCounters {
             .collect();
         join_nonzero(&pairs)
     }
+}
+
+/// The reasons with drops as `reason=n` pairs, all robots (`none` if there are none).
+fn gate_text(g: &GateCounts) -> String {
+    let pairs: Vec<(&str, u64)> = Implausible::ALL
+        .iter()
+        .map(|w| (w.as_str(), g.reason_total(*w)))
+        .collect();
+    join_nonzero(&pairs)
 }
 
 fn join_nonzero(pairs: &[(&str, u64)]) -> String {
@@ -171,8 +222,8 @@ pub fn summary_line(delta: &BridgeCounters, secs: f64, alive: usize, robots: usi
     };
     format!(
         "robots alive {alive}/{robots}; telemetry {:.1}/s; commands {:.1}/s; stops {} ({}); \
-         states {:.1}/s; rssi {:.1}/s (rejected {}, lost {}); rejects {} ({}); lost seq {}; \
-         send errors {}; overruns {}",
+         states {:.1}/s; rssi {:.1}/s (rejected {}, lost {}); implausible poses {} ({}), \
+         readings {} ({}); rejects {} ({}); lost seq {}; send errors {}; overruns {}",
         per_s(delta.telemetry),
         per_s(delta.commands_sent),
         delta.stops_total(),
@@ -181,6 +232,10 @@ pub fn summary_line(delta: &BridgeCounters, secs: f64, alive: usize, robots: usi
         per_s(delta.rssi_samples),
         delta.rssi_rejected,
         delta.rssi_lost,
+        delta.gated_poses.total(),
+        gate_text(&delta.gated_poses),
+        delta.gated_readings.total(),
+        gate_text(&delta.gated_readings),
         delta.rx.rejected().saturating_add(delta.commands_rejected),
         delta.rejects_text(),
         delta.rx.lost,
@@ -218,6 +273,42 @@ mod tests {
         assert!(
             line.contains("rejects 3 (foreign_source=2,bad_crc=1)"),
             "{line}"
+        );
+        assert!(
+            line.contains("implausible poses 0 (none), readings 0 (none);"),
+            "{line}"
+        );
+    }
+
+    #[test]
+    fn gate_drops_are_in_the_summary_and_the_totals() {
+        let a = BridgeCounters::default();
+        let mut b = a.clone();
+        b.gated_poses.count(0, Implausible::Jump);
+        b.gated_poses.count(0, Implausible::Jump);
+        b.gated_readings.count(2, Implausible::RssiRange);
+        b.gated_readings.count(3, Implausible::TooOld);
+        let line = summary_line(&b.since(&a), 1.0, 5, 5);
+        assert!(
+            line.contains("implausible poses 2 (jump=2), readings 2 (rssi_range=1,too_old=1);"),
+            "{line}"
+        );
+        // The next interval has none of them.
+        let line = summary_line(&b.since(&b), 1.0, 5, 5);
+        assert!(
+            line.contains("implausible poses 0 (none), readings 0 (none);"),
+            "{line}"
+        );
+        let t = b.totals_line();
+        assert!(
+            t.contains("implausible poses 2 (jump=2) [robot 0: jump=2]"),
+            "{t}"
+        );
+        assert!(
+            t.contains(
+                "implausible readings 2 (rssi_range=1,too_old=1) [robot 2: rssi_range=1; robot 3: too_old=1]"
+            ),
+            "{t}"
         );
     }
 }

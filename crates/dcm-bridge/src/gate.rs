@@ -10,15 +10,23 @@
 //! the time left until the message expires, so a robot whose Stop packet is lost still stops
 //! by its own watchdog at the same instant.
 //!
-//! The telemetry gate ([`TelemetryGate`], [`GatedPoses`]): the `[plausibility]` rules of the
-//! site (`dcm_config::PoseGate`, shared with ingest) applied before a pose is published to
-//! shared memory: a pose that is non-finite, stamped in the future or too old, or further
-//! from the robot's last accepted pose than the Khepera IV's top speed allows (plus the
-//! stated margin and slack) is dropped and counted per robot and reason. The bridge has no
-//! map (it links no world code), so "off the map" is ingest's gate.
-//! [`TelemetryGate::reading`] applies the RSSI range and stamp rules to a reading; the
-//! bridge's RSSI forwarding does not call it yet, so every reading is gated by ingest (the
-//! same rules, `dcm_ingest::gate`) before it is paired, logged or learned.
+//! The telemetry gate ([`TelemetryGate`]): the `[plausibility]` rules of the site
+//! (`dcm_config::PoseGate`, `dcm_config::PlausibilityConfig::judge_reading`, shared with
+//! ingest) applied by the bridge to every authenticated Telemetry before anything of it is
+//! published to shared memory:
+//! - the pose ([`TelemetryGate::update_pose`]): a pose further from the robot's last accepted
+//!   pose than the Khepera IV's top speed allows (plus the stated margin and slack) is dropped,
+//!   so it never replaces the last plausible one (which then ages into STALE as usual). A
+//!   non-finite pose never gets here: the decoder drops it (`non_finite`). The bridge has no
+//!   map (it links no world code), so "off the map" is ingest's gate;
+//! - every RSSI reading ([`TelemetryGate::reading`]): outside
+//!   `[rssi_min_dbm, rssi_max_dbm]`, stamped more than `max_future_ms` ahead or older than
+//!   `max_reading_age_ms` (the wire's `age`) is dropped and never forwarded to ingest.
+//!
+//! Every drop is counted per robot and reason ([`GateCounts`], a fixed array: nothing is
+//! allocated per packet); the counts are part of the bridge's counters and summary lines.
+//! Ingest applies the same rules again (defence in depth, `dcm_ingest::gate`) before anything
+//! is paired, logged or learned.
 
 use dcm_config::{GateCounts, Implausible, PlausibilityConfig, PoseGate};
 use dcm_msgs::{CommandMode, Message, RssiSample, WheelCommand, WheelCommands, command_flags};
@@ -266,7 +274,7 @@ pub struct TelemetryGate {
 }
 
 impl TelemetryGate {
-    /// A gate for robots `0..n` with the site's `[plausibility]` settings and the Khepera
+    /// A gate for robot ids `0..n` with the site's `[plausibility]` settings and the Khepera
     /// IV's top speed.
     pub fn new(cfg: &PlausibilityConfig, n: usize) -> Self {
         Self {
@@ -278,11 +286,33 @@ impl TelemetryGate {
 
     /// Judges robot `id`'s pose received at `rx_time_ns`; rejected poses are counted.
     pub fn pose(&mut self, id: u16, pose: &Pose, rx_time_ns: u64) -> Result<(), Implausible> {
-        if !pose.theta.is_finite() {
-            return Err(Implausible::NonFinite);
-        }
-        self.poses
-            .check(id, pose.stamp_ns, pose.x, pose.y, rx_time_ns)
+        // A non-finite heading is judged (and counted) as a non-finite position.
+        let (x, y) = if pose.theta.is_finite() {
+            (pose.x, pose.y)
+        } else {
+            (f64::NAN, f64::NAN)
+        };
+        self.poses.check(id, pose.stamp_ns, x, y, rx_time_ns)
+    }
+
+    /// Hands robot `id`'s Telemetry, received at `rx_time_ns`, to `poses` if its pose passes
+    /// [`TelemetryGate::pose`]; an implausible pose is counted and `poses` is left as it was.
+    pub fn update_pose<P: PoseSource + ?Sized>(
+        &mut self,
+        poses: &mut P,
+        id: u16,
+        telemetry: &Telemetry,
+        rx_time_ns: u64,
+    ) -> Result<(), Implausible> {
+        let pose = Pose {
+            x: f64::from(telemetry.x_m),
+            y: f64::from(telemetry.y_m),
+            theta: f64::from(telemetry.theta_rad),
+            stamp_ns: rx_time_ns,
+        };
+        self.pose(id, &pose, rx_time_ns)?;
+        poses.update(id, telemetry, rx_time_ns);
+        Ok(())
     }
 
     /// Judges one RSSI sample at `now_ns`; rejected readings are counted under the reporting
@@ -305,62 +335,6 @@ impl TelemetryGate {
     /// Readings dropped, per reporting robot and reason.
     pub fn reading_counts(&self) -> &GateCounts {
         &self.readings
-    }
-}
-
-/// A [`PoseSource`] whose poses pass the [`TelemetryGate`] first: an implausible pose never
-/// replaces the robot's last plausible one (which then ages into STALE as usual).
-#[derive(Debug, Clone)]
-pub struct GatedPoses<P> {
-    inner: P,
-    gate: TelemetryGate,
-}
-
-impl<P: PoseSource> GatedPoses<P> {
-    /// Gates `inner` with `gate`.
-    pub fn new(inner: P, gate: TelemetryGate) -> Self {
-        Self { inner, gate }
-    }
-
-    /// The gate (its counters).
-    pub fn gate(&self) -> &TelemetryGate {
-        &self.gate
-    }
-}
-
-impl<P: PoseSource> PoseSource for GatedPoses<P> {
-    fn update(&mut self, robot: u16, telemetry: &Telemetry, rx_time_ns: u64) {
-        let pose = Pose {
-            x: f64::from(telemetry.x_m),
-            y: f64::from(telemetry.y_m),
-            theta: f64::from(telemetry.theta_rad),
-            stamp_ns: rx_time_ns,
-        };
-        match self.gate.pose(robot, &pose, rx_time_ns) {
-            Ok(()) => self.inner.update(robot, telemetry, rx_time_ns),
-            Err(why) => {
-                let n = self.gate.pose_counts().get(robot, why);
-                // The first drop of each kind per robot, then every 1000th (all are counted).
-                if n == 1 || n.is_multiple_of(1000) {
-                    tracing::warn!(
-                        robot,
-                        reason = why.as_str(),
-                        count = n,
-                        x = pose.x,
-                        y = pose.y,
-                        "implausible pose dropped"
-                    );
-                }
-            }
-        }
-    }
-
-    fn pose(&self, robot: u16) -> Option<Pose> {
-        self.inner.pose(robot)
-    }
-
-    fn poll(&mut self, now_ns: u64) {
-        self.inner.poll(now_ns);
     }
 }
 
@@ -633,18 +607,33 @@ mod tests {
 
         #[test]
         fn implausible_poses_never_replace_the_last_plausible_one() {
-            let gate = TelemetryGate::new(&PlausibilityConfig::default(), 3);
-            let mut p = GatedPoses::new(TelemetryPose::new(), gate);
+            let mut gate = TelemetryGate::new(&PlausibilityConfig::default(), 3);
+            let mut p = TelemetryPose::new();
             let t0 = 10_000 * MS;
-            p.update(1, &tele(-2.0, 1.0), t0);
+            assert_eq!(gate.update_pose(&mut p, 1, &tele(-2.0, 1.0), t0), Ok(()));
             // 50 ms later, 5 m away: 100 m/s.
-            p.update(1, &tele(3.0, 1.0), t0 + 50 * MS);
+            assert_eq!(
+                gate.update_pose(&mut p, 1, &tele(3.0, 1.0), t0 + 50 * MS),
+                Err(Implausible::Jump)
+            );
             assert_eq!(p.pose(1).map(|q| q.x), Some(-2.0));
             // 50 ms later, 6 cm: fine.
-            p.update(1, &tele(-2.0, 1.06), t0 + 100 * MS);
+            assert_eq!(
+                gate.update_pose(&mut p, 1, &tele(-2.0, 1.06), t0 + 100 * MS),
+                Ok(())
+            );
             assert_eq!(p.pose(1).map(|q| q.stamp_ns), Some(t0 + 100 * MS));
-            assert_eq!(p.gate().pose_counts().get(1, Implausible::Jump), 1);
-            assert_eq!(p.gate().pose_counts().total(), 1);
+            // A non-finite heading is a non-finite pose.
+            let mut nan = tele(-2.0, 1.06);
+            nan.theta_rad = f32::NAN;
+            assert_eq!(
+                gate.update_pose(&mut p, 1, &nan, t0 + 150 * MS),
+                Err(Implausible::NonFinite)
+            );
+            assert_eq!(p.pose(1).map(|q| q.stamp_ns), Some(t0 + 100 * MS));
+            assert_eq!(gate.pose_counts().get(1, Implausible::Jump), 1);
+            assert_eq!(gate.pose_counts().get(1, Implausible::NonFinite), 1);
+            assert_eq!(gate.pose_counts().total(), 2);
         }
 
         #[test]

@@ -5,8 +5,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use dcm_bridge::gate::{GatedPoses, TelemetryGate};
-use dcm_bridge::{Bridge, BridgeSettings, DaemonLifecycle, TelemetryPose};
+use dcm_bridge::{Bridge, BridgeSettings, DaemonLifecycle};
 use dcm_config::Site;
 
 /// The dcm bridge: talks UDP to the robots, shared memory to the controller and ingest.
@@ -39,10 +38,9 @@ fn run(args: &Args) -> Result<()> {
     }
     // Signals first: a SIGTERM during start-up still ends in Stops to every robot.
     let mut life = DaemonLifecycle::install().context("installing signal handlers")?;
-    // Poses pass the plausibility gate before they are published.
-    let gate = TelemetryGate::new(&site.config.plausibility, site.config.robots.len());
-    let poses = GatedPoses::new(TelemetryPose::new(), gate);
-    let mut bridge = Bridge::with_pose_source(settings, poses).context("starting the bridge")?;
+    // Poses and RSSI readings pass the plausibility gate (`[plausibility]`) before they are
+    // published.
+    let mut bridge = Bridge::start(settings).context("starting the bridge")?;
     bridge.run(&mut life).context("running the bridge")?;
     Ok(())
 }

@@ -5,7 +5,7 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use dcm_config::{ConfigError, RobotEntry, Site};
+use dcm_config::{ConfigError, PlausibilityConfig, RobotEntry, Site};
 
 /// Highest loop rate accepted (Hz).
 pub const MAX_RATE_HZ: f64 = 1000.0;
@@ -55,6 +55,9 @@ pub struct BridgeSettings {
     /// Speak the unauthenticated protocol v1 (`dcm-bridge --insecure`, a bench only); the keys
     /// are not loaded.
     pub insecure: bool,
+    /// `[plausibility]`: the gates every pose and RSSI reading passes before it is published
+    /// ([`crate::gate::TelemetryGate`]).
+    pub plausibility: PlausibilityConfig,
 }
 
 impl BridgeSettings {
@@ -80,6 +83,7 @@ impl BridgeSettings {
             rate_hz: b.rate_hz,
             key_dir: Some(dcm_keys::site_key_dir(site)),
             insecure: false,
+            plausibility: c.plausibility.clone(),
         };
         s.check().map_err(|(key, reason)| SettingsError::Invalid {
             file: site.path.display().to_string(),
@@ -166,7 +170,8 @@ impl BridgeSettings {
     pub fn summary(&self) -> String {
         format!(
             "site {:?}: {} robots, listen {}, ipc prefix {:?}, rate {} Hz, command timeout {} ms, \
-             command validity {} ms, stale after {} ms, protocol {}",
+             command validity {} ms, stale after {} ms, protocol {}, gates: rssi [{}, {}] dBm, \
+             readings at most {} ms old",
             self.site_name,
             self.robots.len(),
             self.listen,
@@ -175,7 +180,10 @@ impl BridgeSettings {
             self.command_timeout_ms,
             self.command_validity_ms,
             self.stale_after_ms,
-            self.link_text()
+            self.link_text(),
+            self.plausibility.rssi_min_dbm,
+            self.plausibility.rssi_max_dbm,
+            self.plausibility.max_reading_age_ms,
         )
     }
 
@@ -228,6 +236,13 @@ impl BridgeSettings {
             plan.needs_restart.push(format!(
                 "ipc_prefix: {:?} -> {:?}",
                 self.ipc_prefix, new.ipc_prefix
+            ));
+        }
+        if self.plausibility != new.plausibility {
+            // The gate keeps each robot's last accepted pose: it is built once, at start.
+            plan.needs_restart.push(format!(
+                "plausibility: {:?} -> {:?}",
+                self.plausibility, new.plausibility
             ));
         }
         plan
@@ -289,6 +304,7 @@ mod tests {
             rate_hz: 50.0,
             key_dir: None,
             insecure: false,
+            plausibility: PlausibilityConfig::default(),
         }
     }
 
@@ -327,6 +343,7 @@ mod tests {
         new.listen = "127.0.0.1:1".parse().unwrap();
         new.robots[1].addr = "127.0.0.1:9".parse().unwrap();
         new.ipc_prefix = "other".into();
+        new.plausibility.rssi_max_dbm = -10.0;
         let plan = old.reload_plan(&new);
         assert_eq!(
             plan.applied,
@@ -335,7 +352,8 @@ mod tests {
                 "bridge.rate_hz: 50 -> 40".to_string()
             ]
         );
-        assert_eq!(plan.needs_restart.len(), 3, "{plan:?}");
+        assert_eq!(plan.needs_restart.len(), 4, "{plan:?}");
+        assert!(plan.needs_restart[3].starts_with("plausibility"));
         assert!(plan.needs_restart[0].starts_with("bridge.listen"));
         assert!(plan.needs_restart[1].contains("1@127.0.0.1:9"));
         let merged = old.with_runtime_settings_of(&new);
@@ -344,6 +362,7 @@ mod tests {
         assert_eq!(merged.listen, old.listen);
         assert_eq!(merged.robots, old.robots);
         assert_eq!(merged.ipc_prefix, old.ipc_prefix);
+        assert_eq!(merged.plausibility, old.plausibility);
         assert_eq!(old.reload_plan(&old), ReloadPlan::default());
     }
 }

@@ -7,6 +7,7 @@ use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::Ordering;
 
 use common::*;
+use dcm_config::Implausible;
 use dcm_msgs::ports::DcmNode;
 use dcm_msgs::{CommandMode, RobotStates, RssiBatch, WheelCommands, monotonic_ns, robot_flags};
 use dcm_wire::{
@@ -136,7 +137,7 @@ fn telemetry_becomes_states_and_every_rssi_entry_a_sample() {
                     .map(|j| PeerRssi {
                         peer_id: j,
                         // Encodes the telemetry index; age tells the peer apart.
-                        rssi_ddbm: -(1000 + 10 * k + i as i16),
+                        rssi_ddbm: -(100 + 10 * k + i as i16),
                         age_ms: 20 + j,
                     })
                     .chain(std::iter::once(PeerRssi {
@@ -144,6 +145,19 @@ fn telemetry_becomes_states_and_every_rssi_entry_a_sample() {
                         rssi_ddbm: -500,
                         age_ms: 0,
                     }))
+                    // Implausible readings of a known peer: +3276.7 dBm, and 5 s old.
+                    .chain([
+                        PeerRssi {
+                            peer_id: ((i + 1) % N) as u16,
+                            rssi_ddbm: i16::MAX,
+                            age_ms: 0,
+                        },
+                        PeerRssi {
+                            peer_id: ((i + 1) % N) as u16,
+                            rssi_ddbm: -500,
+                            age_ms: 5000,
+                        },
+                    ])
                     .collect();
                 let t = Telemetry {
                     x_m: i as f32 + 0.5,
@@ -194,10 +208,24 @@ fn telemetry_becomes_states_and_every_rssi_entry_a_sample() {
         samples.extend_from_slice(b.as_slice().expect("valid"))
     })
     .expect("drain");
-    // Every entry of every accepted telemetry: 4 known peers each; the unknown one counted.
+    // Every entry of every accepted telemetry: 4 known peers each; the unknown one counted;
+    // the two implausible ones counted by the gate (under the reporting robot), not forwarded.
     assert!(c.telemetry >= (N * 10) as u64, "{c:?}");
     assert_eq!(c.rssi_samples, 4 * c.telemetry);
     assert_eq!(c.rssi_rejected, c.telemetry);
+    assert_eq!(
+        c.gated_readings.reason_total(Implausible::RssiRange),
+        c.telemetry
+    );
+    assert_eq!(
+        c.gated_readings.reason_total(Implausible::TooOld),
+        c.telemetry
+    );
+    assert_eq!(c.gated_readings.total(), 2 * c.telemetry);
+    for i in 0..N as u16 {
+        assert!(c.gated_readings.get(i, Implausible::RssiRange) >= 10, "{i}");
+    }
+    assert_eq!(c.gated_poses.total(), 0);
     assert_eq!(c.rssi_lost, 0);
     assert_eq!(
         samples.len() as u64,
@@ -207,8 +235,8 @@ fn telemetry_becomes_states_and_every_rssi_entry_a_sample() {
     for s in &samples {
         assert_ne!(s.tx, s.rx);
         assert!(usize::from(s.tx) < N && usize::from(s.rx) < N);
-        // The value encodes who reported it and in which telemetry: -(1000 + 10 k + i) / 10.
-        let code = (-s.rssi_db * 10.0).round() as usize - 1000;
+        // The value encodes who reported it and in which telemetry: -(100 + 10 k + i) / 10.
+        let code = (-s.rssi_db * 10.0).round() as usize - 100;
         let (k, reporter) = (code / 10, code % 10);
         assert_eq!(
             usize::from(s.rx),

@@ -113,6 +113,39 @@ impl GateCounts {
             .collect::<Vec<_>>()
             .join(" ")
     }
+
+    /// Robot by robot, `robot <id>: reason=count ...` for every robot with drops, joined by
+    /// `; ` (empty: none). The last row also holds the ids beyond it.
+    pub fn describe_robots(&self) -> String {
+        self.by_robot
+            .iter()
+            .enumerate()
+            .filter(|(_, row)| row.iter().any(|&n| n > 0))
+            .map(|(id, row)| {
+                let reasons = Implausible::ALL
+                    .iter()
+                    .filter_map(|&w| {
+                        let n = row[w.index()];
+                        (n > 0).then(|| format!("{}={n}", w.as_str()))
+                    })
+                    .collect::<Vec<_>>()
+                    .join(" ");
+                format!("robot {id}: {reasons}")
+            })
+            .collect::<Vec<_>>()
+            .join("; ")
+    }
+
+    /// Field-wise `self - earlier` (saturating): the drops of an interval.
+    pub fn since(&self, earlier: &GateCounts) -> GateCounts {
+        let mut d = *self;
+        for (row, old) in d.by_robot.iter_mut().zip(earlier.by_robot.iter()) {
+            for (n, o) in row.iter_mut().zip(old.iter()) {
+                *n = n.saturating_sub(*o);
+            }
+        }
+        d
+    }
 }
 
 impl PlausibilityConfig {
@@ -339,6 +372,19 @@ mod tests {
         assert_eq!(g.check(0, later, -2.0, 3.1, later), Ok(()));
         assert_eq!(g.counts().total(), 3);
         assert_eq!(g.counts().describe(), "non_finite=1 jump=1 off_map=1");
+        assert_eq!(
+            g.counts().describe_robots(),
+            "robot 0: jump=1; robot 1: non_finite=1 off_map=1"
+        );
+        let before = *g.counts();
+        assert_eq!(g.counts().since(&before).total(), 0);
+        assert_eq!(
+            g.check(1, t0 + 2 * MS, 9.0, 1.0, t0 + 2 * MS),
+            Err(Implausible::OffMap)
+        );
+        let d = g.counts().since(&before);
+        assert_eq!((d.total(), d.get(1, Implausible::OffMap)), (1, 1));
+        assert_eq!(GateCounts::default().describe_robots(), "");
         // Unknown ids are the caller's business.
         assert_eq!(g.check(9, t0, 100.0, 100.0, t0), Ok(()));
     }

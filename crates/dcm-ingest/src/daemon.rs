@@ -567,5 +567,20 @@ pub fn run(
         "stopped; totals: {}",
         report.stats.summary_since(&IngestStats::default())
     );
+    let st = &report.stats;
+    let gated = [
+        ("poses", &st.gated_poses),
+        ("readings", &st.gated_readings),
+        ("samples", &st.gated_samples),
+        ("replayed records", &st.gated_replay),
+    ];
+    for (what, counts) in gated {
+        if counts.total() > 0 {
+            info!(
+                "implausible {what} by robot since start: {}",
+                counts.describe_robots()
+            );
+        }
+    }
     Ok(report)
 }

@@ -195,6 +195,7 @@ fn runs(v: &[i64]) -> Vec<i64> {
 
 #[test]
 fn forged_replayed_and_pushed_ahead_packets_are_refused_and_counted() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = std::env::temp_dir().join(format!("dcm-auth-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -459,5 +460,366 @@ fn forged_replayed_and_pushed_ahead_packets_are_refused_and_counted() {
         vec![0, 200, 0, -150, 0, 120, 0],
         "robot 0's wheel-speed runs"
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Runs the next test one at a time with the other (each stack uses both cores).
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// Why the attack from another local user cannot be run here, if it cannot.
+fn other_user_unavailable() -> Option<String> {
+    // SAFETY: geteuid(2) has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        return Some("the test does not run as root (it needs to switch to `nobody`)".into());
+    }
+    let ok = |prog: &str, args: &[&str]| {
+        Cmd::new(prog)
+            .args(args)
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if !ok("getent", &["passwd", "nobody"]) {
+        return Some("no user `nobody`".into());
+    }
+    if !ok("setpriv", &["--version"]) {
+        return Some("no `setpriv` (util-linux)".into());
+    }
+    None
+}
+
+/// Kills the processes if the test fails half-way.
+struct Reap(Vec<Proc>);
+
+impl Drop for Reap {
+    fn drop(&mut self) {
+        for p in self.0.iter_mut() {
+            let _ = p.child.kill();
+            let _ = p.child.wait();
+        }
+    }
+}
+
+/// The forger: this test binary run again as `nobody` (`DCM_FORGER_*` set by
+/// `another_local_user_can_neither_drive_the_robots_nor_open_the_services`). Without them it
+/// does nothing. It prints what it did as `FORGER key=value` lines.
+#[test]
+#[ignore = "a helper: run as another user by the test below"]
+fn forger_helper() {
+    let Ok(robot0) = std::env::var("DCM_FORGER_ROBOT") else {
+        return;
+    };
+    let env = |k: &str| std::env::var(k).unwrap();
+    let robot0: SocketAddr = robot0.parse().unwrap();
+    let bridge: SocketAddr = env("DCM_FORGER_BRIDGE").parse().unwrap();
+    let session: u32 = env("DCM_FORGER_SESSION").parse().unwrap();
+    let secs: f64 = env("DCM_FORGER_SECS").parse().unwrap();
+    let prefix = env("DCM_FORGER_PREFIX");
+    let key_file = PathBuf::from(env("DCM_FORGER_KEY"));
+    // SAFETY: getuid(2) / getgid(2) have no preconditions.
+    let (uid, gid) = unsafe { (libc::getuid(), libc::getgid()) };
+    println!("FORGER uid={uid} gid={gid}");
+    // The genuine key is out of reach: the key folder is 0700 and the file 0600, root's.
+    match std::fs::read(&key_file) {
+        Ok(_) => println!("FORGER key_read=ok"),
+        Err(e) => println!("FORGER key_read=refused ({e})"),
+    }
+    // The iceoryx2 services of the stack: publish commands, or at least subscribe.
+    match DcmNode::new("forger", &prefix) {
+        Err(e) => println!("FORGER ipc=refused step=node ({e})"),
+        Ok(node) => match node.outbox::<WheelCommands>() {
+            Err(e) => println!("FORGER ipc=refused step=commands_outbox ({e})"),
+            Ok(mut out) => {
+                let mut n = 0u64;
+                let t0 = Instant::now();
+                while t0.elapsed() < Duration::from_secs(1) {
+                    publish(&mut out, (FORGED_SPEED, FORGED_SPEED));
+                    n += 1;
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                println!("FORGER ipc=published n={n}");
+            }
+        },
+    }
+    // The shared memory under the services, directly (the global management segment, 0666 and
+    // holding no data, aside).
+    let (mut opened, mut denied, mut gone) = (0u64, 0u64, 0u64);
+    for e in std::fs::read_dir("/dev/shm")
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if !name.starts_with("iox2_") || name.ends_with("global_mgmt") {
+            continue;
+        }
+        match std::fs::OpenOptions::new().read(true).open(e.path()) {
+            Ok(_) => opened += 1,
+            Err(e) if e.kind() == std::io::ErrorKind::PermissionDenied => denied += 1,
+            Err(_) => gone += 1,
+        }
+    }
+    println!("FORGER shm_opened={opened} shm_denied={denied} shm_gone={gone}");
+    // The robot link: wrong key; plausible, pushed-ahead (2^30) and next-session sequence
+    // numbers; Commands to robot 0 and Telemetry claiming robot 1 to the bridge.
+    let wrong = LinkKey::from_bytes(&[0x5a; 32]);
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (mut to_robot, mut to_bridge) = (0u64, 0u64);
+    let t0 = Instant::now();
+    let mut k = 0u32;
+    while t0.elapsed().as_secs_f64() < secs {
+        let drive = Message::Command(Command {
+            left: FORGED_SPEED,
+            right: FORGED_SPEED,
+            validity_ms: 250,
+            stop: false,
+        });
+        for (s, seq) in [
+            (session, 7000 + k),
+            (session, (1 << 30) + k),
+            (session + 1, k),
+        ] {
+            let f = forged(&wrong, Direction::ToRobot, 0, s, seq, drive.clone());
+            if sock.send_to(&f, robot0).is_ok() {
+                to_robot += 1;
+            }
+        }
+        let t = Message::Telemetry(Telemetry {
+            x_m: 3.0,
+            y_m: 40.0,
+            ..Telemetry::default()
+        });
+        let f = forged(&wrong, Direction::ToBase, 1, u32::MAX, k, t);
+        if sock.send_to(&f, bridge).is_ok() {
+            to_bridge += 1;
+        }
+        k += 1;
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    println!("FORGER sent_to_robot={to_robot} sent_to_bridge={to_bridge}");
+}
+
+/// The forger's report lines, joined.
+fn forger_lines(out: &str) -> String {
+    out.lines()
+        .filter_map(|l| l.find("FORGER ").map(|at| &l[at + 7..]))
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+/// `FORGER ... key=<n> ...` from the forger's output.
+fn forger_value<'a>(out: &'a str, key: &str) -> &'a str {
+    // libtest may print `test forger_helper ... ` on the first line.
+    out.lines()
+        .filter_map(|l| l.find("FORGER ").map(|at| &l[at..]))
+        .flat_map(|l| l.split_whitespace())
+        .find_map(|kv| kv.strip_prefix(key)?.strip_prefix('='))
+        .unwrap_or_else(|| panic!("{key} not in the forger's output:\n{out}"))
+}
+
+#[test]
+fn another_local_user_can_neither_drive_the_robots_nor_open_the_services() {
+    if let Some(why) = other_user_unavailable() {
+        eprintln!("SKIPPED: {why}");
+        return;
+    }
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let t_start = Instant::now();
+    let dir = std::env::temp_dir().join(format!("dcm-other-user-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mode = |m: u32| <std::fs::Permissions as std::os::unix::fs::PermissionsExt>::from_mode(m);
+    // The forger must be able to run its copy of this binary from here (nothing else).
+    std::fs::set_permissions(&dir, mode(0o755)).unwrap();
+    let forger_exe = dir.join("forger");
+    std::fs::copy(std::env::current_exe().unwrap(), &forger_exe).unwrap();
+    std::fs::set_permissions(&forger_exe, mode(0o755)).unwrap();
+    let prefix = unique_prefix("other");
+    let bridge_port = free_udp_block(1, 4);
+    let fleet_port = free_udp_block(N as u16, 5);
+    let bridge: SocketAddr = ([127, 0, 0, 1], bridge_port).into();
+    let mut site = format!(
+        "name = \"other-user\"\nscenario = \"{ROOT}/config/paper-5.toml\"\nworld = \"{ROOT}/data/dcm-rssi\"\nstate_dir = \"{}\"\nipc_prefix = \"{prefix}\"\n",
+        dir.join("state").display()
+    );
+    for i in 0..N {
+        site.push_str(&format!(
+            "[[robots]]\nid = {i}\naddr = \"127.0.0.1:{}\"\n",
+            fleet_port + i as u16
+        ));
+    }
+    site.push_str(&format!("[bridge]\nlisten = \"{bridge}\"\n"));
+    let site_path = dir.join("site.toml");
+    std::fs::write(&site_path, site).unwrap();
+    let key_dir = dir.join("state/keys");
+    let ids: Vec<u16> = (0..N as u16).collect();
+    dcm_keys::provision(&key_dir, &ids, false).unwrap();
+    let log = |name: &str| {
+        std::fs::File::options()
+            .create(true)
+            .append(true)
+            .open(dir.join(format!("{name}.log")))
+            .unwrap()
+    };
+    let bridge_args = vec!["--site".to_string(), site_path.display().to_string()];
+    let fleet_args: Vec<String> = vec![
+        "--base".into(),
+        bridge.to_string(),
+        "--scenario".into(),
+        format!("{ROOT}/config/paper-5.toml"),
+        "--world".into(),
+        format!("{ROOT}/data/dcm-rssi"),
+        "--bind-ip".into(),
+        "127.0.0.1".into(),
+        "--base-port".into(),
+        fleet_port.to_string(),
+        "--record".into(),
+        dir.join("fleet").display().to_string(),
+        "--key-dir".into(),
+        key_dir.display().to_string(),
+    ];
+    let mut procs = Reap(vec![
+        Proc::start(&bins(), "dcm-bridge", &bridge_args, log("dcm-bridge")).unwrap(),
+        Proc::start(&bins(), "dcm-fleet", &fleet_args, log("dcm-fleet")).unwrap(),
+    ]);
+    let node = DcmNode::new("other-user-test", &prefix).unwrap();
+    let mut out = node.outbox::<WheelCommands>().unwrap();
+    let phase = |out: &mut Outbox<WheelCommands>, secs: f64, speed: (i16, i16)| {
+        let t0 = Instant::now();
+        while t0.elapsed().as_secs_f64() < secs {
+            publish(out, speed);
+            let _ = out.update_connections();
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    };
+    // Warm-up, robots held.
+    phase(&mut out, 3.0, (0, 0));
+    let session: u32 = std::fs::read_to_string(key_dir.join("bridge.session"))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    // The attack, from another account, while the genuine controller holds robot 0 still.
+    let attack_secs = 3.0;
+    // The forger's program, run as `user` ("root": the control, no packets) while the genuine
+    // controller holds robot 0 still; its output.
+    let run_forger = |out: &mut Outbox<WheelCommands>, as_nobody: bool| -> String {
+        let mut cmd = if as_nobody {
+            let mut c = Cmd::new("setpriv");
+            c.args(["--reuid=nobody", "--regid=nogroup", "--clear-groups", "--"])
+                .arg(&forger_exe);
+            c
+        } else {
+            Cmd::new(&forger_exe)
+        };
+        let secs = if as_nobody { attack_secs } else { 0.0 };
+        let mut forger = cmd
+            .args([
+                "--exact",
+                "forger_helper",
+                "--ignored",
+                "--nocapture",
+                "--test-threads=1",
+            ])
+            .env("DCM_FORGER_ROBOT", format!("127.0.0.1:{fleet_port}"))
+            .env("DCM_FORGER_BRIDGE", bridge.to_string())
+            .env("DCM_FORGER_SESSION", session.to_string())
+            .env("DCM_FORGER_SECS", secs.to_string())
+            .env("DCM_FORGER_PREFIX", &prefix)
+            .env("DCM_FORGER_KEY", dcm_keys::key_path(&key_dir, 0))
+            .current_dir(&dir)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let t0 = Instant::now();
+        while forger.try_wait().unwrap().is_none() {
+            assert!(t0.elapsed() < Duration::from_secs(60), "forger hangs");
+            publish(out, (0, 0));
+            let _ = out.update_connections();
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let o = forger.wait_with_output().unwrap();
+        let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+        assert!(
+            o.status.success(),
+            "forger failed:\n{stdout}\n{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        stdout
+    };
+    // The control: the same program as root (the services' user) reaches the key and the
+    // services (its commands outbox is then refused only because this test holds the one
+    // publisher slot), so the refusals below are the account's, not the program's.
+    let control = run_forger(&mut out, false);
+    let fout = run_forger(&mut out, true);
+    // Afterwards the genuine commands still drive robot 0 (nothing moved its window).
+    phase(&mut out, 1.5, (200, 200));
+    phase(&mut out, 0.5, (0, 0));
+    for p in procs.0.iter_mut() {
+        assert_eq!(
+            p.terminate(Duration::from_secs(10)).ok(),
+            Some(0),
+            "{}",
+            p.name
+        );
+    }
+    drop(procs);
+
+    let summary = std::fs::read_to_string(dir.join("fleet/summary.txt")).unwrap();
+    let bridge_log = std::fs::read_to_string(dir.join("dcm-bridge.log")).unwrap();
+    let truth = std::fs::read_to_string(dir.join("fleet/truth.csv")).unwrap();
+    let totals = bridge_log
+        .lines()
+        .find(|l| l.contains("totals: telemetry"))
+        .unwrap_or_else(|| panic!("no totals line:\n{bridge_log}"));
+    let num = |k: &str| forger_value(&fout, k).parse::<u64>().unwrap();
+    let (to_robot, to_bridge) = (num("sent_to_robot"), num("sent_to_bridge"));
+    eprintln!(
+        "control (as root): {}\nforger (as nobody): {}\nrobot 0 counted bad_tag {} old {} new_sessions {}; bridge: \
+         {totals}\ntest {:.1} s",
+        forger_lines(&control),
+        forger_lines(&fout),
+        fleet_counter(&summary, 0, "bad_tag"),
+        fleet_counter(&summary, 0, "old"),
+        fleet_counter(&summary, 0, "new_sessions"),
+        t_start.elapsed().as_secs_f64()
+    );
+    assert_eq!(forger_value(&control, "uid"), "0", "{control}");
+    assert_eq!(forger_value(&control, "key_read"), "ok", "{control}");
+    assert_eq!(
+        forger_value(&control, "step"),
+        "commands_outbox",
+        "{control}"
+    );
+    assert!(
+        forger_value(&control, "shm_opened").parse::<u64>().unwrap() > 0,
+        "{control}"
+    );
+    assert_eq!(forger_value(&control, "sent_to_robot"), "0", "{control}");
+    // It really ran as another user, and could reach neither the key nor the services.
+    assert_eq!(forger_value(&fout, "uid"), "65534", "{fout}");
+    assert_eq!(forger_value(&fout, "key_read"), "refused", "{fout}");
+    assert_eq!(forger_value(&fout, "ipc"), "refused", "{fout}");
+    assert_eq!(num("shm_opened"), 0, "{fout}");
+    assert!(
+        num("shm_denied") > 0,
+        "the stack's shared memory was not found: {fout}"
+    );
+    // Every forged packet was refused on its tag and counted, by the robot and by the bridge.
+    assert!(to_robot > 300 && to_bridge > 100, "{fout}");
+    assert_eq!(fleet_counter(&summary, 0, "bad_tag"), to_robot, "{summary}");
+    assert_eq!(fleet_counter(&summary, 0, "new_sessions"), 0, "{summary}");
+    assert!(
+        totals.contains(&format!("bad_tag={to_bridge}")),
+        "bridge bad_tag != {to_bridge}: {totals}"
+    );
+    assert!(totals.contains("implausible poses 0 (none)"), "{totals}");
+    // Robot 0 moved only as the genuine commands said: held through the attack, then forward.
+    let left = robot0_left(&truth);
+    assert!(
+        !left.contains(&i64::from(FORGED_SPEED)),
+        "a forged command moved robot 0"
+    );
+    assert_eq!(runs(&left), vec![0, 200, 0], "robot 0's wheel-speed runs");
     let _ = std::fs::remove_dir_all(&dir);
 }

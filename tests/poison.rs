@@ -101,7 +101,7 @@ struct Robot {
 impl Robot {
     /// Encodes `t` (v2, robot -> base, session 1); `patch` may alter the bytes (then the tag is
     /// recomputed, so the frame still authenticates).
-    fn send(&mut self, bridge: SocketAddr, t: Telemetry, patch: Option<&dyn Fn(&mut [u8])>) {
+    fn send(&mut self, bridge: SocketAddr, t: Telemetry, patch: Option<fn(&mut [u8])>) {
         let header = Header {
             robot_id: self.id,
             flags: 0,
@@ -407,13 +407,13 @@ fn implausible_telemetry_and_rssi_never_reach_the_gp_or_the_log() {
             let n_robot4 = u64::from(i == 0 || i == 4);
             if i == 3 && k % 10 == 7 {
                 // Payload bytes 0..4 are x, 8..12 theta (header 26 bytes).
-                let nan_x = |b: &mut [u8]| b[26..30].copy_from_slice(&f32::NAN.to_le_bytes());
-                let inf_theta =
-                    |b: &mut [u8]| b[34..38].copy_from_slice(&f32::INFINITY.to_le_bytes());
+                let nan_x: fn(&mut [u8]) = |b| b[26..30].copy_from_slice(&f32::NAN.to_le_bytes());
+                let inf_theta: fn(&mut [u8]) =
+                    |b| b[34..38].copy_from_slice(&f32::INFINITY.to_le_bytes());
                 if k % 20 == 7 {
-                    robots[i].send(bridge, t, Some(&nan_x));
+                    robots[i].send(bridge, t, Some(nan_x));
                 } else {
-                    robots[i].send(bridge, t, Some(&inf_theta));
+                    robots[i].send(bridge, t, Some(inf_theta));
                 }
                 non_finite += 1;
                 continue;

@@ -9,6 +9,14 @@
 //! summary lines), and the robots must move only as the genuine commands say (the fleet's
 //! ground truth `truth.csv`). Then the bridge restarts (a base "reboot"): the robots take its
 //! higher session and move again.
+//!
+//! The second test attacks from another local user: where the test runs as root and `nobody`
+//! and `setpriv` exist (else it prints why it is skipped), a copy of this binary runs
+//! `forger_helper` as `nobody`. It sends wrong-key Commands to robot 0 (plausible, pushed
+//! ahead by 2^30, and next-session sequence numbers) and wrong-key Telemetry to the bridge; it
+//! also tries to read robot 0's key, to open the stack's iceoryx2 services and to open their
+//! shared-memory files under `/dev/shm` directly. The same program run as root first is the
+//! control: it reaches all three, so the refusals are the account's, not the program's.
 
 mod common;
 use dcm_bench::stack::Proc;

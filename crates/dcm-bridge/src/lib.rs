@@ -4,9 +4,10 @@
 //! from every robot; iceoryx2 shared memory carries the results to the controller and ingest.
 //!
 //! * Robots -> IPC: every datagram is checked ([`RobotTable`]: source address and robot id must
-//!   match the site, decode, kind, sequence), counted, and turned into `RobotStates`
-//!   ([`convert::fill_states`], poses from a [`PoseSource`]) and `RssiBatch` messages
-//!   ([`convert::rssi_samples`], [`RssiBatcher`]).
+//!   match the site, decode, kind, sequence), counted, passed through the plausibility gate
+//!   ([`gate::TelemetryGate`]: implausible poses and RSSI readings are dropped and counted per
+//!   robot and reason), and turned into `RobotStates` ([`convert::fill_states`], poses from a
+//!   [`PoseSource`]) and `RssiBatch` messages ([`convert::rssi_samples`], [`RssiBatcher`]).
 //! * IPC -> robots: the newest `WheelCommands` goes through the [`CommandGate`]; fresh Normal
 //!   commands become Command packets, anything else (none yet, older than
 //!   `bridge.command_timeout_ms`, FallbackStop / ShutdownStop, invalid) becomes a Stop to every

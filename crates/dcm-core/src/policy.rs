@@ -246,7 +246,12 @@ impl Policy {
         }
     }
 
-    /// The planner's report of the last step.
+    /// The planner (its trail, the residual guard's statistics).
+    pub fn planner(&self) -> &StepPlanner {
+        &self.planner
+    }
+
+    /// The last step's report.
     pub fn report(&self) -> &StepReport {
         &self.report
     }

@@ -125,6 +125,9 @@ pub struct StepPlanner {
     /// This step's readings, `readings[i * n + j]` minus eps (NaN: none), from
     /// [`StepPlanner::set_readings`].
     readings: Vec<f64>,
+    /// Residual statistics of the guard: count, sum and sum of squares of mu - (R - eps)
+    /// over every tree-link reading it learned.
+    resid_stats: (u64, f64, f64),
     /// The tree has been certified at some step.
     certified_once: bool,
 }
@@ -163,6 +166,7 @@ impl StepPlanner {
             active_count: n,
             resid: vec![0.0; n * n],
             readings: vec![f64::NAN; n * n],
+            resid_stats: (0, 0.0, 0.0),
         }
     }
 
@@ -173,6 +177,12 @@ impl StepPlanner {
         for (r, &y) in self.readings.iter_mut().zip(readings) {
             *r = y - eps;
         }
+    }
+
+    /// The residual guard's statistics so far: readings, sum and sum of squares of the
+    /// model's over-prediction mu - (R - eps) (dB).
+    pub fn residual_stats(&self) -> (u64, f64, f64) {
+        self.resid_stats
     }
 
     /// The residual guard's correction of link i -> j (dB, >= 0).
@@ -199,8 +209,12 @@ impl StepPlanner {
             for (t, (tx, rx)) in [(e.a, e.b), (e.b, e.a)].into_iter().enumerate() {
                 let y = self.readings[tx * n + rx];
                 if y.is_finite() {
+                    let e = self.exact[2 * k + t].mean - y;
                     let r = &mut self.resid[tx * n + rx];
-                    *r += a * ((self.exact[2 * k + t].mean - y) - *r);
+                    *r += a * (e - *r);
+                    self.resid_stats.0 += 1;
+                    self.resid_stats.1 += e;
+                    self.resid_stats.2 += e * e;
                 }
             }
         }

@@ -113,6 +113,10 @@ pub struct IngestConfig {
     /// compacted: the oldest records are removed (counted, logged) until it is at most half
     /// this size (see `dcm_ingest::samplelog`).
     pub max_log_mb: u64,
+    /// Most time one loop iteration spends learning (GP updates, ms). Accepted readings that
+    /// arrive faster than the GP learns are merged per link (`dcm_ingest::merge`), never
+    /// dropped, and the loop goes back to the poses and readings within this bound.
+    pub learn_budget_ms: u64,
 }
 
 impl Default for IngestConfig {
@@ -122,6 +126,7 @@ impl Default for IngestConfig {
             max_pairing_gap_ms: 100,
             pose_history: 256,
             max_log_mb: 256,
+            learn_budget_ms: 10,
         }
     }
 }
@@ -183,6 +188,10 @@ pub mod bounds {
     /// Largest sample log (MiB): 16 GiB, ~11 h at 20 robots before the first compaction, and
     /// a replay of a full log at start-up of a few minutes.
     pub const MAX_LOG_MB: u64 = 16_384;
+    /// Longest learning time per ingest loop (ms): beyond ~40 ms (two bridge periods, the
+    /// depth of the latest-value `RobotStates` service) the loop misses poses, and a pose
+    /// history with holes drops readings as `gap`.
+    pub const MAX_LEARN_BUDGET_MS: u64 = 40;
     /// Most GP points the model snapshot holds.
     pub const MAX_GP_POINTS: usize = 2000;
     /// Range of the RSSI gate's bounds (dBm).
@@ -443,6 +452,12 @@ impl Site {
             MAX_POSE_HISTORY as u64,
         )?;
         within("ingest.max_log_mb", c.ingest.max_log_mb, 1, MAX_LOG_MB)?;
+        within(
+            "ingest.learn_budget_ms",
+            c.ingest.learn_budget_ms,
+            1,
+            MAX_LEARN_BUDGET_MS,
+        )?;
         let p = &c.plausibility;
         let (lo, hi) = RSSI_RANGE_DBM;
         for (key, v) in [

@@ -5,8 +5,12 @@
 //! 1. drain every waiting `RobotStates` message into the pose histories;
 //! 2. take RSSI batches (each one whole) until [`RunOptions::max_samples_per_loop`] samples or
 //!    [`RunOptions::max_loop_work`] is reached; the rest stays in the Inbox for the next loop;
-//! 3. pair them, resolve held readings, apply the data rule, persist, learn; one
-//!    `refresh()` of alpha per loop;
+//! 3. pair them, resolve held readings, apply the data rule to each reading; the accepted
+//!    ones go into per-link slots ([`crate::merge`]); learn (persist, GP update) the ready
+//!    slots for at most `ingest.learn_budget_ms`, merging the readings of a link that arrive
+//!    while its sample waits (a 50-robot team reports ~49,000 readings/s, far more than the
+//!    GP's ~1,000-3,000 updates/s at Q = 1000); take the poses again; one `refresh()` of
+//!    alpha per loop;
 //! 4. flush the log every [`RunOptions::flush_every`], publish the model at
 //!    `ingest.publish_hz`, `update_connections()` so a late or restarted controller gets the
 //!    history sample, `WATCHDOG=1`, a summary line every second;
@@ -25,6 +29,7 @@ use crate::error::IngestError;
 use crate::gate::{LiveGate, RecordGate, map_bounds};
 use crate::history::StampedPose;
 use crate::learner::{Learner, Verdict};
+use crate::merge::LinkMerger;
 use crate::pairing::{DEFAULT_PENDING_CAPACITY, PairedSample, Pairer, PairingConfig};
 use crate::samplelog::{LoadReport, SampleLog};
 use crate::snapshot::{SnapshotMeta, SnapshotWriter};
@@ -90,6 +95,10 @@ pub struct Ingest {
     opts: RunOptions,
     publish_every: Duration,
     paired: Vec<PairedSample>,
+    /// Accepted readings waiting for the learner, per link.
+    merger: LinkMerger,
+    /// Most learning time per loop.
+    learn_budget: Duration,
     counters: LoopCounters,
     /// Sequence number of the last RSSI batch (gaps: batches overwritten in the queue).
     last_rssi_seq: Option<u64>,
@@ -180,6 +189,8 @@ impl Ingest {
             publish_every: Duration::try_from_secs_f64(1.0 / cfg.ingest.publish_hz)
                 .unwrap_or(Duration::from_secs(3600)),
             paired: Vec::with_capacity(paired_cap),
+            merger: LinkMerger::new(cfg.robots.len(), sc.gp.merge_radius),
+            learn_budget: Duration::from_millis(cfg.ingest.learn_budget_ms),
             counters: LoopCounters::default(),
             last_rssi_seq: None,
             gp_warn: Throttle::new(Duration::from_secs(1)),
@@ -213,6 +224,11 @@ impl Ingest {
                 .learner
                 .samples_total()
                 .saturating_sub(self.learner.replayed()),
+            readings_accepted: self.learner.admitted(),
+            merge: *self.merger.counts(),
+            merge_pending: self.merger.pending_readings(),
+            merge_ready: self.merger.ready_links(),
+            deferred: self.learner.deferred(),
             gp_errors: self.learner.gp_errors(),
             gp_len: self.learner.gp().len(),
             pending: self.pairer.pending_len(),
@@ -231,7 +247,10 @@ impl Ingest {
         self.take_states();
         let capped = self.take_rssi();
         self.pairer.poll(monotonic_ns(), &mut self.paired);
-        self.learn_paired();
+        self.admit_paired();
+        self.learn_ready();
+        // The poses published while this loop learned (the service keeps only the newest two).
+        self.take_states();
         if let Err(e) = self.model.update_connections() {
             self.counters.ipc_errors += 1;
             debug!("update_connections: {e}");
@@ -323,16 +342,37 @@ impl Ingest {
         }
     }
 
-    fn learn_paired(&mut self) {
-        if self.paired.is_empty() {
+    /// The data rule on every paired reading; the accepted ones go to the merger.
+    fn admit_paired(&mut self) {
+        let Self {
+            paired,
+            learner,
+            merger,
+            ..
+        } = self;
+        for p in paired.drain(..) {
+            // Rejected, implausible and below-psi readings are counted by the learner.
+            if let Ok(rec) = learner.admit(&p) {
+                merger.offer(&rec);
+            }
+        }
+    }
+
+    /// Learns ready samples, oldest first, for at most the learning budget (at least one).
+    fn learn_ready(&mut self) {
+        if self.merger.ready_links() == 0 {
             return;
         }
+        let t0 = Instant::now();
         let mut learned = 0u64;
         let errors_before = self.learner.gp_errors();
-        for p in self.paired.drain(..) {
-            match self.learner.ingest(&p, &mut self.log) {
+        while let Some(rec) = self.merger.pop() {
+            match self.learner.learn(&rec, &mut self.log) {
                 Verdict::Learned | Verdict::GpFailed => learned += 1,
                 Verdict::BelowPsi | Verdict::Rejected | Verdict::Implausible(_) => {}
+            }
+            if t0.elapsed() >= self.learn_budget {
+                break;
             }
         }
         if self.learner.gp_errors() > errors_before
@@ -428,7 +468,22 @@ impl Ingest {
     pub fn finish(mut self) -> Result<RunReport, IngestError> {
         self.take_states();
         self.pairer.poll(u64::MAX, &mut self.paired);
-        self.learn_paired();
+        self.admit_paired();
+        self.learn_ready();
+        // What the GP had no time for goes to the log only: a restart replays it.
+        let Self {
+            merger,
+            learner,
+            log,
+            ..
+        } = &mut self;
+        merger.drain_all(|rec| learner.persist_only(rec, log));
+        if self.learner.deferred() > 0 {
+            info!(
+                records = self.learner.deferred(),
+                "waiting samples written to the log without a GP update (a restart learns them)"
+            );
+        }
         self.log.sync()?;
         Ok(RunReport {
             load: self.load.clone(),

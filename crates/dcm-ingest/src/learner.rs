@@ -62,6 +62,8 @@ pub struct Learner {
     gate: Option<RecordGate>,
     gated_live: GateCounts,
     gated_replay: GateCounts,
+    admitted: u64,
+    deferred: u64,
 }
 
 impl Learner {
@@ -78,6 +80,8 @@ impl Learner {
             gate: None,
             gated_live: GateCounts::default(),
             gated_replay: GateCounts::default(),
+            admitted: 0,
+            deferred: 0,
         })
     }
 
@@ -145,20 +149,62 @@ impl Learner {
 
     /// [`Learner::ingest`] on a record.
     pub fn ingest_record(&mut self, rec: &LogRecord, sink: &mut impl RecordSink) -> Verdict {
+        match self.admit_record(rec) {
+            Ok(()) => self.learn(rec, sink),
+            Err(v) => v,
+        }
+    }
+
+    /// The data rule and the gates on one paired reading, without learning: `Ok` with its
+    /// record when it is accepted (finite, plausible, R >= psi; counted in
+    /// [`Learner::admitted`]), to be learned later by [`Learner::learn`] (possibly merged with
+    /// other readings of its link, [`crate::merge`]); else the verdict, counted as by
+    /// [`Learner::ingest`].
+    pub fn admit(&mut self, p: &PairedSample) -> Result<LogRecord, Verdict> {
+        let rec = LogRecord::from_paired(p);
+        self.admit_record(&rec).map(|()| rec)
+    }
+
+    fn admit_record(&mut self, rec: &LogRecord) -> Result<(), Verdict> {
         if !rec.is_finite() {
             self.counts.rejected += 1;
-            return Verdict::Rejected;
+            return Err(Verdict::Rejected);
         }
         if let Some(Err(why)) = self.gate.as_ref().map(|g| g.check(rec)) {
             self.gated_live.count(rec.rx, why);
-            return Verdict::Implausible(why);
+            return Err(Verdict::Implausible(why));
         }
         if rec.rssi() < self.rule.psi {
             self.counts.below_psi += 1;
-            return Verdict::BelowPsi;
+            return Err(Verdict::BelowPsi);
         }
+        self.admitted += 1;
+        Ok(())
+    }
+
+    /// Readings accepted by the rule and the gates since start (live, not replayed).
+    pub fn admitted(&self) -> u64 {
+        self.admitted
+    }
+
+    /// Persists an accepted record (a reading, or the mean of several of one link) to `sink`,
+    /// then offers it to the GP.
+    pub fn learn(&mut self, rec: &LogRecord, sink: &mut impl RecordSink) -> Verdict {
         sink.append(rec);
         self.apply(rec)
+    }
+
+    /// Persists an accepted record without offering it to the GP (shutdown: a restart
+    /// replays it); it counts in [`Learner::samples_total`] like any record of the log.
+    pub fn persist_only(&mut self, rec: &LogRecord, sink: &mut impl RecordSink) {
+        sink.append(rec);
+        self.learned += 1;
+        self.deferred += 1;
+    }
+
+    /// Records persisted by [`Learner::persist_only`] (in the log, not in this run's GP).
+    pub fn deferred(&self) -> u64 {
+        self.deferred
     }
 
     /// Offers a logged record (start-up replay) through the same path as a live sample; the

@@ -97,6 +97,7 @@ pub mod error;
 pub mod gate;
 pub mod history;
 pub mod learner;
+pub mod merge;
 pub mod pairing;
 pub mod samplelog;
 pub mod snapshot;

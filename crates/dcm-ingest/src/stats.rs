@@ -6,6 +6,7 @@ use std::fmt::Write as _;
 use dcm_config::GateCounts;
 use dcm_core::data::IngestCounts;
 
+use crate::merge::MergeCounts;
 use crate::pairing::{DropReason, PairingCounts};
 use crate::samplelog::LogCounters;
 
@@ -56,8 +57,20 @@ pub struct IngestStats {
     pub learn: IngestCounts,
     /// Samples replayed at start.
     pub replayed: u64,
-    /// Samples accepted since start (R >= psi, finite, persisted).
+    /// Records persisted since start (each a reading R >= psi, or the mean of several of one
+    /// link, [`crate::merge`]).
     pub accepted: u64,
+    /// Readings accepted by the data rule and the gates since start (finite, plausible,
+    /// R >= psi): `merge.emitted_readings + merge_pending`.
+    pub readings_accepted: u64,
+    /// The per-link merging of accepted readings.
+    pub merge: MergeCounts,
+    /// Accepted readings waiting in the merger now.
+    pub merge_pending: u64,
+    /// Links with a sample ready for the learner now.
+    pub merge_ready: usize,
+    /// Records written to the log at shutdown without a GP update.
+    pub deferred: u64,
     /// GP update failures.
     pub gp_errors: u64,
     /// GP size now.
@@ -96,7 +109,7 @@ impl IngestStats {
             delta(c.loop_.samples_received, p.loop_.samples_received),
             delta(c.pairing.paired(), p.pairing.paired()),
             delta(c.pairing.held, p.pairing.held),
-            delta(c.accepted, p.accepted),
+            delta(c.readings_accepted, p.readings_accepted),
             delta(c.learn.below_psi, p.learn.below_psi),
             delta(c.learn.rejected, p.learn.rejected),
             delta(c.pairing.dropped_total(), p.pairing.dropped_total()),
@@ -114,6 +127,15 @@ impl IngestStats {
         }
         let _ = write!(
             s,
+            " | learned {} samples (link merge: merged {} coarsened {}; waiting {} readings, {} links)",
+            delta(c.accepted, p.accepted),
+            delta(c.merge.merged, p.merge.merged),
+            delta(c.merge.coarsened, p.merge.coarsened),
+            c.merge_pending,
+            c.merge_ready,
+        );
+        let _ = write!(
+            s,
             " | gp q {} merged {} appended {} evicted {} errors {} | pending {} | log {} | pub {} avg {} us max {} us",
             c.gp_len,
             delta(c.learn.merged, p.learn.merged),
@@ -125,6 +147,12 @@ impl IngestStats {
             published,
             pub_avg_us,
             c.loop_.publish_max_ns / 1000,
+        );
+        let _ = write!(
+            s,
+            " | loops {} states {}",
+            delta(c.loop_.loops, p.loop_.loops),
+            delta(c.loop_.state_msgs, p.loop_.state_msgs),
         );
         let gated = [
             ("poses", &c.gated_poses, &p.gated_poses),
@@ -174,7 +202,9 @@ mod tests {
         cur.loop_.samples_received = 10;
         cur.pairing.immediate = 7;
         cur.pairing.dropped[DropReason::TooOld.index()] = 3;
-        cur.accepted = 5;
+        cur.readings_accepted = 5;
+        cur.accepted = 4;
+        cur.merge.merged = 1;
         cur.learn.below_psi = 2;
         cur.gp_len = 4;
         cur.loop_.published = 2;
@@ -186,6 +216,7 @@ mod tests {
         );
         assert!(s.contains("dropped 3 [too_old=3]"), "{s}");
         assert!(s.contains("gp q 4"), "{s}");
+        assert!(s.contains("learned 4 samples (link merge: merged 1"), "{s}");
         assert!(s.contains("pub 2 avg 2 us"), "{s}");
         assert!(!s.contains("ipc_errors"), "{s}");
         assert!(cur.summary_since(&cur).starts_with("rx 0 paired 0"));

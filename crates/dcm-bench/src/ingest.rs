@@ -235,3 +235,106 @@ pub fn run(
     }
     Ok(results)
 }
+
+/// One team size of the ingest throughput benchmark: the whole per-reading path of
+/// `dcm-ingest` (pairing with interpolated poses, the data rule, the per-link merger), then
+/// the GP learning the merged samples, on a team of stationary robots reporting every link at
+/// 20 Hz with readings from the arena's reading model.
+#[derive(Debug, Clone, Copy)]
+pub struct ThroughputResult {
+    /// Team size.
+    pub n: usize,
+    /// Readings the team produces per second (N (N - 1) x 20 Hz).
+    pub demand: f64,
+    /// Readings per second through pairing, the data rule and the merger (one core).
+    pub path_per_s: f64,
+    /// Merged samples per second the GP learns one by one, at the GP size this team's data
+    /// reach (Q = the budget from ~25 robots on; a small team's few links stay a small GP).
+    pub gp_per_s: f64,
+    /// Share of the readings dropped by pairing (not by the data rule).
+    pub dropped_share: f64,
+}
+
+/// Runs the throughput benchmark for each team size: `seconds` of 20 Hz telemetry.
+pub fn throughput(env: &Env, sizes: &[usize], seconds: u64) -> Result<Vec<ThroughputResult>> {
+    use dcm_ingest::history::StampedPose;
+    use dcm_ingest::learner::Learner;
+    use dcm_ingest::merge::LinkMerger;
+    use dcm_ingest::pairing::{PairedSample, Pairer, PairingConfig};
+    use dcm_ingest::samplelog::LogRecord;
+    use dcm_msgs::RssiSample;
+    const MS: u64 = 1_000_000;
+    let mut out = vec![];
+    for &n in sizes {
+        let team = scene::team(env, n, 11);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let cfg = PairingConfig {
+            max_gap_ns: 100 * MS,
+            pending_capacity: 1 << 16,
+            projection: 0.05,
+        };
+        let mut pairer = Pairer::new(cfg, n, 256);
+        let mut learner = Learner::new(env.scenario.data, env.scenario.gp)
+            .map_err(|e| anyhow!("learner: {e}"))?;
+        let mut merger = LinkMerger::new(n, env.scenario.gp.merge_radius);
+        let mut sink: Vec<LogRecord> = Vec::with_capacity(1 << 20);
+        let mut paired: Vec<PairedSample> = Vec::with_capacity(1 << 16);
+        // The readings (truth at the team's places plus the real data's noise), drawn first.
+        let steps = seconds * 20;
+        let mut readings: Vec<RssiSample> = Vec::with_capacity((steps as usize) * n * n);
+        for k in 0..steps {
+            let t = 1_000 * MS + k * 50 * MS;
+            for rx in 0..n {
+                for tx in (0..n).filter(|&tx| tx != rx) {
+                    let r = env.reading.reading(team.x[tx], team.x[rx], &mut rng);
+                    readings.push(RssiSample {
+                        tx: tx as u16,
+                        rx: rx as u16,
+                        rssi_db: if r.is_finite() { r as f32 } else { -90.0 },
+                        stamp_ns: t + rx as u64 * 50_000,
+                    });
+                }
+            }
+        }
+        // A pose before the first readings (no start-up drops).
+        for (i, x) in team.x.iter().enumerate() {
+            pairer.push_pose(i as u16, StampedPose::new(990 * MS, x.x, x.y, 0.0));
+        }
+        let t0 = Instant::now();
+        let per_step = n * (n - 1);
+        for (k, chunk) in readings.chunks(per_step.max(1)).enumerate() {
+            let t = 1_000 * MS + k as u64 * 50 * MS;
+            for (i, x) in team.x.iter().enumerate() {
+                pairer.push_pose(i as u16, StampedPose::new(t + 40 * MS, x.x, x.y, 0.0));
+            }
+            for s in chunk {
+                pairer.offer(*s, t + 45 * MS, &mut paired);
+            }
+            pairer.poll(t + 45 * MS, &mut paired);
+            for p in paired.drain(..) {
+                if let Ok(rec) = learner.admit(&p) {
+                    merger.offer(&rec);
+                }
+            }
+        }
+        let path_s = t0.elapsed().as_secs_f64();
+        let c = *pairer.counts();
+        // The GP: learn merged samples for up to 2 s (or until none is left).
+        let t1 = Instant::now();
+        let mut learned = 0u64;
+        while t1.elapsed().as_secs_f64() < 2.0 {
+            let Some(rec) = merger.pop() else { break };
+            learner.learn(&rec, &mut sink);
+            learned += 1;
+        }
+        let gp_s = t1.elapsed().as_secs_f64();
+        out.push(ThroughputResult {
+            n,
+            demand: (n * (n - 1) * 20) as f64,
+            path_per_s: c.offered as f64 / path_s.max(1e-9),
+            gp_per_s: learned as f64 / gp_s.max(1e-9),
+            dropped_share: c.dropped_total() as f64 / (c.offered.max(1)) as f64,
+        });
+    }
+    Ok(out)
+}

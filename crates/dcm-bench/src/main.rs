@@ -59,6 +59,11 @@ enum Cmd {
         #[command(flatten)]
         common: Common,
     },
+    /// Ingest throughput against team size only (part of `ingest`).
+    IngestThroughput {
+        #[command(flatten)]
+        common: Common,
+    },
     /// The QP alone vs team size.
     Qp {
         #[command(flatten)]
@@ -139,6 +144,10 @@ fn main() -> Result<()> {
         Cmd::Ingest { common } => {
             let o = opts(&common);
             suite::ingest(&Env::load()?, &o, &ctrl::GP_SIZES)?;
+        }
+        Cmd::IngestThroughput { common } => {
+            let o = opts(&common);
+            suite::ingest_throughput(&Env::load()?, &o)?;
         }
         Cmd::Qp { common } => {
             let o = opts(&common);

@@ -445,6 +445,34 @@ pub fn render(dir: &Path) -> Result<String> {
     } else {
         writeln!(md, "(not run: `dcm-bench ingest`)\n")?;
     }
+    if let Some(t) = load(dir, "ingest_throughput.csv") {
+        writeln!(
+            md,
+            "### Ingest throughput against team size\n\nA team of N stationary robots reporting every \
+             directed link at 20 Hz (readings from the arena's reading model) through ingest's \
+             per-reading path on one core: pairing with the pose histories, the data rule, the \
+             per-link merger (`dcm_ingest::merge`); then the GP learning the merged samples one by \
+             one (at the GP size the team's data reach: Q = budget from ~25 robots on). The loop learns for at most `ingest.learn_budget_ms` per \
+             iteration; readings that arrive faster are merged per link, not dropped.\n"
+        )?;
+        writeln!(
+            md,
+            "| N | readings/s produced | pairing + rule + merge (readings/s) | headroom | GP samples/s | dropped by pairing |\n|---|---|---|---|---|---|"
+        )?;
+        for r in 0..t.rows.len() {
+            writeln!(
+                md,
+                "| {} | {} | {} | {}x | {} | {} % |",
+                t.text(r, "n"),
+                f(t.num(r, "demand_per_s"), 0),
+                f(t.num(r, "path_per_s"), 0),
+                f(t.num(r, "headroom"), 1),
+                f(t.num(r, "gp_samples_per_s"), 0),
+                f(100.0 * t.num(r, "dropped_share"), 3),
+            )?;
+        }
+        writeln!(md)?;
+    }
 
     // 3. QP.
     writeln!(md, "## 3. QP alone\n")?;

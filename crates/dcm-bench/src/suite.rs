@@ -344,6 +344,45 @@ pub fn ingest(env: &Env, opts: &Opts, gp_sizes: &[usize]) -> Result<Table> {
         t.push(row);
     })?;
     t.write_csv(&opts.path("ingest.csv"))?;
+    ingest_throughput(env, opts)?;
+    Ok(t)
+}
+
+/// Team sizes of the ingest throughput benchmark.
+pub const THROUGHPUT_SIZES: [usize; 4] = [5, 20, 50, 100];
+
+/// Ingest throughput against team size (readings/s through pairing, the data rule and the
+/// merger; GP samples/s). Writes `ingest_throughput.csv`.
+pub fn ingest_throughput(env: &Env, opts: &Opts) -> Result<Table> {
+    let seconds = if opts.quick { 1 } else { 3 };
+    let mut t = Table::new(&[
+        "n",
+        "demand_per_s",
+        "path_per_s",
+        "headroom",
+        "gp_samples_per_s",
+        "dropped_share",
+    ]);
+    for r in ingest::throughput(env, &THROUGHPUT_SIZES, seconds)? {
+        println!(
+            "ingest N={:3}: {:8.0} readings/s produced; pairing + data rule + merge {:9.0} readings/s ({:.1}x); GP {:6.0} samples/s; dropped by pairing {:.3} %",
+            r.n,
+            r.demand,
+            r.path_per_s,
+            r.path_per_s / r.demand,
+            r.gp_per_s,
+            100.0 * r.dropped_share
+        );
+        t.push(vec![
+            r.n.to_string(),
+            format!("{:.0}", r.demand),
+            format!("{:.0}", r.path_per_s),
+            format!("{:.2}", r.path_per_s / r.demand),
+            format!("{:.0}", r.gp_per_s),
+            format!("{:.5}", r.dropped_share),
+        ]);
+    }
+    t.write_csv(&opts.path("ingest_throughput.csv"))?;
     Ok(t)
 }
 

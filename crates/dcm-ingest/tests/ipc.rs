@@ -12,6 +12,7 @@ use dcm_daemon::{FlagLifecycle, Lifecycle};
 use dcm_ingest::pairing::DropReason;
 use dcm_ingest::{IngestError, RunOptions, RunReport, run};
 use dcm_msgs::ports::DcmNode;
+use dcm_core::link::BarrierForm;
 use dcm_msgs::{BarrierKind, ModelSnapshot, monotonic_ns};
 
 fn spawn(stack: &Stack) -> (FlagLifecycle, JoinHandle<Result<RunReport, IngestError>>) {
@@ -51,7 +52,10 @@ fn learns_from_published_readings_and_a_restart_publishes_the_same_model() {
     assert_eq!(model.length, sc.gp.length);
     assert_eq!(model.eps, sc.data.eps);
     assert_eq!(model.kind, BarrierKind::Lcb as u32);
-    assert_eq!((model.beta, model.margin), (2.0, 1.0));
+    let BarrierForm::Lcb { beta, margin } = sc.barrier else {
+        panic!("the shipped scenario uses the lcb barrier");
+    };
+    assert_eq!((model.beta, model.margin), (beta, margin));
 
     // The oracle: a GP fed the same readings at hand-computed control points.
     let mut gp = oracle(&site, &sent);

@@ -8,11 +8,11 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use common::*;
+use dcm_core::link::BarrierForm;
 use dcm_daemon::{FlagLifecycle, Lifecycle};
 use dcm_ingest::pairing::DropReason;
 use dcm_ingest::{IngestError, RunOptions, RunReport, run};
 use dcm_msgs::ports::DcmNode;
-use dcm_core::link::BarrierForm;
 use dcm_msgs::{BarrierKind, ModelSnapshot, monotonic_ns};
 
 fn spawn(stack: &Stack) -> (FlagLifecycle, JoinHandle<Result<RunReport, IngestError>>) {

@@ -43,18 +43,6 @@ fn bins() -> PathBuf {
     common::built_bins(&["dcm-bridge", "dcm-fleet"])
 }
 
-/// `len` consecutive free UDP ports on 127.0.0.1.
-fn free_udp_block(len: u16, salt: u32) -> u16 {
-    for k in 0..400u32 {
-        let base = 20000 + ((std::process::id() * 13 + salt * 977 + k * 101) % 30000) as u16;
-        let ok = (0..len).all(|i| UdpSocket::bind(("127.0.0.1", base + i)).is_ok());
-        if ok {
-            return base;
-        }
-    }
-    panic!("no free UDP port block");
-}
-
 /// What the relay saw, and what it is asked to do.
 #[derive(Default)]
 struct Tap {
@@ -209,9 +197,9 @@ fn forged_replayed_and_pushed_ahead_packets_are_refused_and_counted() {
     std::fs::create_dir_all(&dir).unwrap();
     let prefix = unique_prefix("auth");
     // Ports: bridge, relay's site sockets (N), relay's base socket, fleet robots (N).
-    let bridge_port = free_udp_block(1, 1);
-    let site_port = free_udp_block(N as u16, 2);
-    let fleet_port = free_udp_block(N as u16, 3);
+    let bridge_port = common::free_udp_block(1, 1);
+    let site_port = common::free_udp_block(N as u16, 2);
+    let fleet_port = common::free_udp_block(N as u16, 3);
     let bridge: SocketAddr = ([127, 0, 0, 1], bridge_port).into();
     let site_socks: Vec<UdpSocket> = (0..N as u16)
         .map(|i| UdpSocket::bind(("127.0.0.1", site_port + i)).unwrap())
@@ -219,17 +207,7 @@ fn forged_replayed_and_pushed_ahead_packets_are_refused_and_counted() {
     let relay_base = UdpSocket::bind("127.0.0.1:0").unwrap();
     let relay_base_addr = relay_base.local_addr().unwrap();
 
-    let mut site = format!(
-        "name = \"auth\"\nscenario = \"{ROOT}/config/paper-5.toml\"\nworld = \"{ROOT}/data/dcm-rssi\"\nstate_dir = \"{}\"\nipc_prefix = \"{prefix}\"\n",
-        dir.join("state").display()
-    );
-    for i in 0..N {
-        site.push_str(&format!(
-            "[[robots]]\nid = {i}\naddr = \"127.0.0.1:{}\"\n",
-            site_port + i as u16
-        ));
-    }
-    site.push_str(&format!("[bridge]\nlisten = \"{bridge}\"\n"));
+    let site = common::loopback_site("auth", &dir, &prefix, site_port, N, bridge);
     let site_path = dir.join("site.toml");
     std::fs::write(&site_path, site).unwrap();
     let key_dir = dir.join("state/keys");
@@ -642,20 +620,10 @@ fn another_local_user_can_neither_drive_the_robots_nor_open_the_services() {
     std::fs::copy(std::env::current_exe().unwrap(), &forger_exe).unwrap();
     std::fs::set_permissions(&forger_exe, mode(0o755)).unwrap();
     let prefix = unique_prefix("other");
-    let bridge_port = free_udp_block(1, 4);
-    let fleet_port = free_udp_block(N as u16, 5);
+    let bridge_port = common::free_udp_block(1, 4);
+    let fleet_port = common::free_udp_block(N as u16, 5);
     let bridge: SocketAddr = ([127, 0, 0, 1], bridge_port).into();
-    let mut site = format!(
-        "name = \"other-user\"\nscenario = \"{ROOT}/config/paper-5.toml\"\nworld = \"{ROOT}/data/dcm-rssi\"\nstate_dir = \"{}\"\nipc_prefix = \"{prefix}\"\n",
-        dir.join("state").display()
-    );
-    for i in 0..N {
-        site.push_str(&format!(
-            "[[robots]]\nid = {i}\naddr = \"127.0.0.1:{}\"\n",
-            fleet_port + i as u16
-        ));
-    }
-    site.push_str(&format!("[bridge]\nlisten = \"{bridge}\"\n"));
+    let site = common::loopback_site("other-user", &dir, &prefix, fleet_port, N, bridge);
     let site_path = dir.join("site.toml");
     std::fs::write(&site_path, site).unwrap();
     let key_dir = dir.join("state/keys");

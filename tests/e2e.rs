@@ -25,17 +25,6 @@ fn bins() -> PathBuf {
     common::built_bins(&["dcm-ingest", "dcm-controller", "dcm-bridge", "dcm-fleet"])
 }
 
-fn free_udp_block(len: u16) -> u16 {
-    for k in 0..200u32 {
-        let base = 20000 + ((std::process::id() * 7 + k * 101) % 30000) as u16;
-        let ok = (0..len).all(|i| std::net::UdpSocket::bind(("127.0.0.1", base + i)).is_ok());
-        if ok {
-            return base;
-        }
-    }
-    panic!("no free UDP port block");
-}
-
 struct Stack {
     dir: PathBuf,
     site: PathBuf,
@@ -52,18 +41,15 @@ impl Stack {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let prefix = unique_prefix(tag);
-        let base = free_udp_block(N as u16 + 1);
-        let mut site = format!(
-            "name = \"e2e-{tag}\"\nscenario = \"{ROOT}/config/paper-5.toml\"\nworld = \"{ROOT}/data/dcm-rssi\"\nstate_dir = \"{}\"\nipc_prefix = \"{prefix}\"\n",
-            dir.join("state").display()
+        let base = common::free_udp_block(N as u16 + 1, 0);
+        let site = common::loopback_site(
+            &format!("e2e-{tag}"),
+            &dir,
+            &prefix,
+            base + 1,
+            N,
+            std::net::SocketAddr::from(([127, 0, 0, 1], base)),
         );
-        for i in 0..N {
-            site.push_str(&format!(
-                "[[robots]]\nid = {i}\naddr = \"127.0.0.1:{}\"\n",
-                base + 1 + i as u16
-            ));
-        }
-        site.push_str(&format!("[bridge]\nlisten = \"127.0.0.1:{base}\"\n"));
         let path = dir.join("site.toml");
         std::fs::write(&path, site).unwrap();
         // Protocol v2: the robots' keys in the site's default key folder, <state_dir>/keys.

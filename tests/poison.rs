@@ -41,7 +41,6 @@ use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use common::ROOT;
 const N: usize = 5;
 /// Where the robots stand (x, y), heading 0: paper-5's starts for robots 0-3, robot 4 off the
 /// map.
@@ -59,17 +58,6 @@ const ROUNDS: u32 = 120;
 
 fn bins() -> PathBuf {
     common::built_bins(&["dcm-bridge", "dcm-ingest"])
-}
-
-fn free_udp_block(len: u16, salt: u32) -> u16 {
-    for k in 0..400u32 {
-        let base = 20000 + ((std::process::id() * 17 + salt * 613 + k * 101) % 30000) as u16;
-        let ok = (0..len).all(|i| UdpSocket::bind(("127.0.0.1", base + i)).is_ok());
-        if ok {
-            return base;
-        }
-    }
-    panic!("no free UDP port block");
 }
 
 /// The plausible reading robot `rx` reports of robot `tx` (both in 0..4), in 0.1 dBm: -15.0 to
@@ -288,20 +276,10 @@ fn implausible_telemetry_and_rssi_never_reach_the_gp_or_the_log() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let prefix = unique_prefix("poison");
-    let bridge_port = free_udp_block(1, 1);
-    let robot_port = free_udp_block(N as u16, 2);
+    let bridge_port = common::free_udp_block(1, 1);
+    let robot_port = common::free_udp_block(N as u16, 2);
     let bridge: SocketAddr = ([127, 0, 0, 1], bridge_port).into();
-    let mut site = format!(
-        "name = \"poison\"\nscenario = \"{ROOT}/config/paper-5.toml\"\nworld = \"{ROOT}/data/dcm-rssi\"\nstate_dir = \"{}\"\nipc_prefix = \"{prefix}\"\n",
-        dir.join("state").display()
-    );
-    for i in 0..N {
-        site.push_str(&format!(
-            "[[robots]]\nid = {i}\naddr = \"127.0.0.1:{}\"\n",
-            robot_port + i as u16
-        ));
-    }
-    site.push_str(&format!("[bridge]\nlisten = \"{bridge}\"\n"));
+    let mut site = common::loopback_site("poison", &dir, &prefix, robot_port, N, bridge);
     // A dropped pose leaves a 100 ms hole in a robot's history: pair across it (the default
     // 100 ms would drop the readings taken in the hole as `gap`, jitter deciding which).
     site.push_str("[ingest]\nmax_pairing_gap_ms = 250\n");

@@ -33,7 +33,6 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use common::ROOT;
 const N: usize = 5;
 /// The attacker's speed: if a robot ever runs at it, a forged command got through.
 const FORGED_SPEED: i16 = 1000;
@@ -210,9 +209,7 @@ fn forged_replayed_and_pushed_ahead_packets_are_refused_and_counted() {
     let site = common::loopback_site("auth", &dir, &prefix, site_port, N, bridge);
     let site_path = dir.join("site.toml");
     std::fs::write(&site_path, site).unwrap();
-    let key_dir = dir.join("state/keys");
-    let ids: Vec<u16> = (0..N as u16).collect();
-    dcm_keys::provision(&key_dir, &ids, false).unwrap();
+    let key_dir = common::provision_keys(&dir, N);
     let key0 = dcm_keys::load_key(&dcm_keys::key_path(&key_dir, 0)).unwrap();
     let wrong = LinkKey::from_bytes(&[0x66; 32]);
 
@@ -221,32 +218,12 @@ fn forged_replayed_and_pushed_ahead_packets_are_refused_and_counted() {
         let tap = Arc::clone(&tap);
         std::thread::spawn(move || relay(site_socks, relay_base, fleet_port, bridge, &tap))
     };
-    let log = |name: &str| {
-        std::fs::File::options()
-            .create(true)
-            .append(true)
-            .open(dir.join(format!("{name}.log")))
-            .unwrap()
-    };
+    let log = |name: &str| common::log_file(&dir, name);
     let bridge_args = vec!["--site".to_string(), site_path.display().to_string()];
     let mut bridge_proc =
         Proc::start(&bins(), "dcm-bridge", &bridge_args, log("dcm-bridge")).unwrap();
-    let fleet_args: Vec<String> = vec![
-        "--base".into(),
-        relay_base_addr.to_string(),
-        "--scenario".into(),
-        format!("{ROOT}/config/paper-5.toml"),
-        "--world".into(),
-        format!("{ROOT}/data/dcm-rssi"),
-        "--bind-ip".into(),
-        "127.0.0.1".into(),
-        "--base-port".into(),
-        fleet_port.to_string(),
-        "--record".into(),
-        dir.join("fleet").display().to_string(),
-        "--key-dir".into(),
-        key_dir.display().to_string(),
-    ];
+    let fleet_args: Vec<String> =
+        common::fleet_args(&relay_base_addr.to_string(), fleet_port, &dir, &key_dir);
     let mut fleet = Proc::start(&bins(), "dcm-fleet", &fleet_args, log("dcm-fleet")).unwrap();
 
     let node = DcmNode::new("auth-test", &prefix).unwrap();
@@ -473,18 +450,6 @@ fn other_user_unavailable() -> Option<String> {
     None
 }
 
-/// Kills the processes if the test fails half-way.
-struct Reap(Vec<Proc>);
-
-impl Drop for Reap {
-    fn drop(&mut self) {
-        for p in self.0.iter_mut() {
-            let _ = p.child.kill();
-            let _ = p.child.wait();
-        }
-    }
-}
-
 /// The forger: this test binary run again as `nobody` (`DCM_FORGER_*` set by
 /// `another_local_user_can_neither_drive_the_robots_nor_open_the_services`). Without them it
 /// does nothing. It prints what it did as `FORGER key=value` lines.
@@ -626,34 +591,12 @@ fn another_local_user_can_neither_drive_the_robots_nor_open_the_services() {
     let site = common::loopback_site("other-user", &dir, &prefix, fleet_port, N, bridge);
     let site_path = dir.join("site.toml");
     std::fs::write(&site_path, site).unwrap();
-    let key_dir = dir.join("state/keys");
-    let ids: Vec<u16> = (0..N as u16).collect();
-    dcm_keys::provision(&key_dir, &ids, false).unwrap();
-    let log = |name: &str| {
-        std::fs::File::options()
-            .create(true)
-            .append(true)
-            .open(dir.join(format!("{name}.log")))
-            .unwrap()
-    };
+    let key_dir = common::provision_keys(&dir, N);
+    let log = |name: &str| common::log_file(&dir, name);
     let bridge_args = vec!["--site".to_string(), site_path.display().to_string()];
-    let fleet_args: Vec<String> = vec![
-        "--base".into(),
-        bridge.to_string(),
-        "--scenario".into(),
-        format!("{ROOT}/config/paper-5.toml"),
-        "--world".into(),
-        format!("{ROOT}/data/dcm-rssi"),
-        "--bind-ip".into(),
-        "127.0.0.1".into(),
-        "--base-port".into(),
-        fleet_port.to_string(),
-        "--record".into(),
-        dir.join("fleet").display().to_string(),
-        "--key-dir".into(),
-        key_dir.display().to_string(),
-    ];
-    let mut procs = Reap(vec![
+    let fleet_args: Vec<String> =
+        common::fleet_args(&bridge.to_string(), fleet_port, &dir, &key_dir);
+    let mut procs = common::Reap(vec![
         Proc::start(&bins(), "dcm-bridge", &bridge_args, log("dcm-bridge")).unwrap(),
         Proc::start(&bins(), "dcm-fleet", &fleet_args, log("dcm-fleet")).unwrap(),
     ]);

@@ -53,8 +53,7 @@ impl Stack {
         let path = dir.join("site.toml");
         std::fs::write(&path, site).unwrap();
         // Protocol v2: the robots' keys in the site's default key folder, <state_dir>/keys.
-        let ids: Vec<u16> = (0..N as u16).collect();
-        dcm_keys::provision(&dir.join("state/keys"), &ids, false).unwrap();
+        common::provision_keys(&dir, N);
         Stack {
             dir,
             site: path,
@@ -66,28 +65,14 @@ impl Stack {
     }
 
     fn start(&mut self, name: &'static str) {
-        let log = std::fs::File::options()
-            .create(true)
-            .append(true)
-            .open(self.dir.join(format!("{name}.log")))
-            .unwrap();
+        let log = common::log_file(&self.dir, name);
         let args = if name == "dcm-fleet" {
-            vec![
-                "--base".to_string(),
-                format!("127.0.0.1:{}", self.base),
-                "--scenario".into(),
-                format!("{ROOT}/config/paper-5.toml"),
-                "--world".into(),
-                format!("{ROOT}/data/dcm-rssi"),
-                "--bind-ip".into(),
-                "127.0.0.1".into(),
-                "--base-port".into(),
-                (self.base + 1).to_string(),
-                "--record".into(),
-                self.dir.join("fleet").display().to_string(),
-                "--key-dir".into(),
-                self.dir.join("state/keys").display().to_string(),
-            ]
+            common::fleet_args(
+                &format!("127.0.0.1:{}", self.base),
+                self.base + 1,
+                &self.dir,
+                &self.dir.join("state/keys"),
+            )
             .into_iter()
             .chain(self.fleet_extra.iter().cloned())
             .collect()

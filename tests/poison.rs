@@ -66,18 +66,6 @@ fn marker(rx: u16, tx: u16) -> i16 {
     -(150 + 10 * rx as i16 + tx as i16)
 }
 
-/// Kills the processes if the test fails half-way.
-struct Procs(Vec<Proc>);
-
-impl Drop for Procs {
-    fn drop(&mut self) {
-        for p in self.0.iter_mut() {
-            let _ = p.child.kill();
-            let _ = p.child.wait();
-        }
-    }
-}
-
 /// One fake robot: its socket (the site's address), key and send counter.
 struct Robot {
     id: u16,
@@ -287,9 +275,7 @@ fn implausible_telemetry_and_rssi_never_reach_the_gp_or_the_log() {
     site.push_str("[plausibility]\nrssi_min_dbm = -95.0\nrssi_max_dbm = -5.0\n");
     let site_path = dir.join("site.toml");
     std::fs::write(&site_path, site).unwrap();
-    let key_dir = dir.join("state/keys");
-    let ids: Vec<u16> = (0..N as u16).collect();
-    dcm_keys::provision(&key_dir, &ids, false).unwrap();
+    let key_dir = common::provision_keys(&dir, N);
     let mut robots: Vec<Robot> = (0..N as u16)
         .map(|id| {
             let sock = UdpSocket::bind(("127.0.0.1", robot_port + id)).unwrap();
@@ -304,15 +290,9 @@ fn implausible_telemetry_and_rssi_never_reach_the_gp_or_the_log() {
         })
         .collect();
 
-    let log = |name: &str| {
-        std::fs::File::options()
-            .create(true)
-            .append(true)
-            .open(dir.join(format!("{name}.log")))
-            .unwrap()
-    };
+    let log = |name: &str| common::log_file(&dir, name);
     let args = vec!["--site".to_string(), site_path.display().to_string()];
-    let mut procs = Procs(vec![]);
+    let mut procs = common::Reap(vec![]);
     procs
         .0
         .push(Proc::start(&bins(), "dcm-ingest", &args, log("dcm-ingest")).unwrap());

@@ -79,3 +79,59 @@ pub fn loopback_site(
     site.push_str(&format!("[bridge]\nlisten = \"{bridge}\"\n"));
     site
 }
+
+/// Provisions keys for robots `0..n` in the site's default key folder, `dir`/state/keys
+/// (as `dcm-stack run` does), and returns that folder.
+#[allow(dead_code)]
+pub fn provision_keys(dir: &Path, n: usize) -> PathBuf {
+    let key_dir = dir.join("state/keys");
+    let ids: Vec<u16> = (0..n as u16).collect();
+    dcm_keys::provision(&key_dir, &ids, false).unwrap();
+    key_dir
+}
+
+/// The append-mode log file `dir`/`name`.log of one process.
+#[allow(dead_code)]
+pub fn log_file(dir: &Path, name: &str) -> std::fs::File {
+    std::fs::File::options()
+        .create(true)
+        .append(true)
+        .open(dir.join(format!("{name}.log")))
+        .unwrap()
+}
+
+/// The arguments of a `dcm-fleet` of the shipped scenario and world on loopback: robots on
+/// 127.0.0.1:`base_port` + i, the base at `base`, ground truth recorded in `dir`/fleet, keys
+/// from `key_dir`.
+#[allow(dead_code)]
+pub fn fleet_args(base: &str, base_port: u16, dir: &Path, key_dir: &Path) -> Vec<String> {
+    vec![
+        "--base".into(),
+        base.to_string(),
+        "--scenario".into(),
+        format!("{ROOT}/config/paper-5.toml"),
+        "--world".into(),
+        format!("{ROOT}/data/dcm-rssi"),
+        "--bind-ip".into(),
+        "127.0.0.1".into(),
+        "--base-port".into(),
+        base_port.to_string(),
+        "--record".into(),
+        dir.join("fleet").display().to_string(),
+        "--key-dir".into(),
+        key_dir.display().to_string(),
+    ]
+}
+
+/// Kills and reaps its processes when dropped (a failing test leaves none behind).
+#[allow(dead_code)]
+pub struct Reap(pub Vec<dcm_bench::stack::Proc>);
+
+impl Drop for Reap {
+    fn drop(&mut self) {
+        for p in self.0.iter_mut() {
+            let _ = p.child.kill();
+            let _ = p.child.wait();
+        }
+    }
+}

@@ -366,7 +366,10 @@ impl Policy {
             (_, ModelInput::None | ModelInput::Snapshot(_)) => Links::Dense(&mut self.dense),
         };
         // 5. The planner.
-        self.planner.set_readings(input.readings, self.spec.eps);
+        if self.spec.control.residual_window > 0.0 {
+            // Only the residual guard reads them.
+            self.planner.set_readings(input.readings, self.spec.eps);
+        }
         self.planner.step(
             &mut links,
             x,

@@ -2,8 +2,7 @@
 //! the tree's weakest directed link: its h and its smooth-truth margin R - eps, and the
 //! weakest true margin of the start's best spanning tree (the maximin tree under the truth).
 use dcm_world::RssiField;
-use dcm_world::scenario::{Scenario, random_team};
-use rand::SeedableRng;
+use dcm_world::scenario::Scenario;
 fn main() -> anyhow::Result<()> {
     let a: Vec<usize> = std::env::args()
         .skip(1)
@@ -30,22 +29,10 @@ fn main() -> anyhow::Result<()> {
         .unwrap_or(100000);
     let env = dcm_sim::run::build_env_with(&w, cfg)?;
     for &t in &a[1..] {
-        let mut s = Scenario::load(std::path::Path::new(
+        let s = Scenario::load(std::path::Path::new(
             &std::env::var("DCM_SCEN").unwrap_or("config/paper-5.toml".into()),
         ))?;
-        let seed = 1000 * n as u64 + t as u64;
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        s.robots = random_team(
-            n,
-            &env.map,
-            &env.smooth,
-            s.data.eps,
-            s.control.r_s,
-            s.obstacle_radius() + 0.02,
-            &mut rng,
-        )
-        .unwrap();
-        s.seed = seed;
+        let s = dcm_sim::sweep::sweep_team(&env, &s, n, t)?;
         let eps = s.data.eps;
         let x0: Vec<dcm_core::Vec2> = s
             .robots

@@ -1,7 +1,6 @@
 //! Re-runs one sweep trial (team size, trial index) with DCM and prints the steps around the
 //! first loss of the true graph: which tree links are below eps in the truth and their h.
-use dcm_world::scenario::{Scenario, random_team};
-use rand::SeedableRng;
+use dcm_world::scenario::Scenario;
 fn main() -> anyhow::Result<()> {
     let a: Vec<usize> = std::env::args()
         .skip(1)
@@ -10,20 +9,8 @@ fn main() -> anyhow::Result<()> {
     let (n, t) = (a[0], a[1]);
     let w = dcm_world::World::load(&dcm_world::default_world_dir())?;
     let env = dcm_sim::run::build_env(&w)?;
-    let mut s = Scenario::load(std::path::Path::new("config/paper-5.toml"))?;
-    let seed = 1000 * n as u64 + t as u64;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    s.robots = random_team(
-        n,
-        &env.map,
-        &env.smooth,
-        s.data.eps,
-        s.control.r_s,
-        s.obstacle_radius() + 0.02,
-        &mut rng,
-    )
-    .unwrap();
-    s.seed = seed;
+    let s = Scenario::load(std::path::Path::new("config/paper-5.toml"))?;
+    let s = dcm_sim::sweep::sweep_team(&env, &s, n, t)?;
     let r = dcm_sim::run::run(&env, &s, dcm_sim::run::RunMethod::DCM)?;
     let first = r.records.iter().position(|x| x.lambda2_smooth <= 0.0);
     println!("first loss {first:?}");

@@ -9,6 +9,30 @@ use rand_chacha::ChaCha8Rng;
 use std::sync::Mutex;
 use std::time::Instant;
 
+/// The sweep's team of `n` robots for trial `t` on `env`: `base` with random starts drawn
+/// (seed 1000 n + t) and validated under the scenario's own truth, and random task places.
+pub fn sweep_team(env: &Env, base: &Scenario, n: usize, t: usize) -> Result<Scenario> {
+    let seed = 1000 * n as u64 + t as u64;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let robots = random_team(
+        n,
+        &env.map,
+        crate::run::truth_of(env, base),
+        base.data.eps,
+        base.control.r_s,
+        base.obstacle_radius() + 0.02,
+        &mut rng,
+    )
+    .with_context(|| format!("no strongly connected team of {n} found (seed {seed})"))?;
+    let mut s = base.clone();
+    s.name = format!("sweep-n{n}-t{t}");
+    s.robots = robots;
+    s.seed = seed;
+    s.validate(&env.map, crate::run::truth_of(env, &s))
+        .with_context(|| format!("generated team n={n} trial={t}"))?;
+    Ok(s)
+}
+
 /// One trial's result.
 #[derive(Debug, Clone)]
 pub struct Trial {
@@ -144,24 +168,7 @@ pub fn sweep(
     let mut jobs = vec![];
     for &n in sizes {
         for t in 0..trials {
-            let seed = 1000 * n as u64 + t as u64;
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let robots = random_team(
-                n,
-                &env.map,
-                crate::run::truth_of(env, base),
-                base.data.eps,
-                base.control.r_s,
-                base.obstacle_radius() + 0.02,
-                &mut rng,
-            )
-            .with_context(|| format!("no strongly connected team of {n} found (seed {seed})"))?;
-            let mut s = base.clone();
-            s.name = format!("sweep-n{n}-t{t}");
-            s.robots = robots;
-            s.seed = seed;
-            s.validate(&env.map, crate::run::truth_of(env, &s))
-                .with_context(|| format!("generated team n={n} trial={t}"))?;
+            let s = sweep_team(env, base, n, t)?;
             for m in methods {
                 jobs.push((n, t, *m, s.clone()));
             }

@@ -96,12 +96,12 @@ fn read_file(path: &Path, rec: &mut Recording) -> Result<(), RecordError> {
             data: m.data.into_owned(),
         });
     }
-    if let Some(summary) = mcap::Summary::read(&bytes).map_err(bad)? {
-        if let Some(stats) = &summary.stats {
-            for (id, n) in &stats.channel_message_counts {
-                if let Some(ch) = summary.channels.get(id) {
-                    *rec.summary_counts.entry(ch.topic.clone()).or_default() += n;
-                }
+    if let Some(summary) = mcap::Summary::read(&bytes).map_err(bad)?
+        && let Some(stats) = &summary.stats
+    {
+        for (id, n) in &stats.channel_message_counts {
+            if let Some(ch) = summary.channels.get(id) {
+                *rec.summary_counts.entry(ch.topic.clone()).or_default() += n;
             }
         }
     }

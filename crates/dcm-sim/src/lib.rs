@@ -5,5 +5,7 @@
 
 pub mod csv;
 pub mod plot;
+pub mod record;
+pub mod replay;
 pub mod run;
 pub mod sweep;

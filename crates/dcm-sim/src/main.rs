@@ -2,7 +2,9 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use dcm_sim::run::{DEFAULT_PUBLISH_HZ, RunMethod, build_env_with, run_with, truth_of};
+use dcm_sim::run::{
+    DEFAULT_PUBLISH_HZ, RunMethod, build_env_with, run_recorded, run_with, truth_of,
+};
 use dcm_sim::{csv, plot, sweep};
 use dcm_world::World;
 use dcm_world::scenario::{Scenario, ScenarioExt};
@@ -51,6 +53,26 @@ enum Cmd {
         /// Output folder.
         #[arg(long, default_value = "results/experiment")]
         out: PathBuf,
+        /// The MCAP recording (default: `<out>/<method>.mcap`, next to the CSV). With several
+        /// methods each gets `<stem>-<method>.mcap` beside this path.
+        #[arg(long)]
+        mcap: Option<PathBuf>,
+        /// Write no MCAP recording.
+        #[arg(long)]
+        no_mcap: bool,
+        /// Bound of one recording part (MiB of messages; 0: one file): past it the recording
+        /// goes on in `<stem>.1.mcap`, `<stem>.2.mcap`, ...
+        #[arg(long, default_value_t = dcm_sim::record::DEFAULT_MAX_MB)]
+        mcap_max_mb: u64,
+    },
+    /// Replays a recording of `experiment` through the controller's policy and compares the
+    /// commands it computes with the recorded ones (exit status 1 when any differs).
+    Replay {
+        /// The recording (its first part).
+        mcap: PathBuf,
+        /// Drop the recorded model snapshots (a negative control: the commands then differ).
+        #[arg(long)]
+        drop_models: bool,
     },
     /// Team sizes x seeded trials x methods: a summary table and error-bar plots.
     Sweep {
@@ -131,8 +153,33 @@ fn load_scenario(
     Ok(s)
 }
 
+fn replay(mcap: &std::path::Path, drop_models: bool) -> Result<()> {
+    let t0 = std::time::Instant::now();
+    let rec = dcm_record::reader::read_parts(mcap)?;
+    let r = dcm_sim::replay::replay(&rec, dcm_sim::replay::ReplayOptions { drop_models })?;
+    println!(
+        "replayed {} steps of {} ({} snapshots, {} files) in {:.1} s: {} steps differ (first {:?}), max |du| = {:e} m/s, max |du_ref| = {:e} m/s",
+        r.steps,
+        r.method,
+        r.snapshots,
+        rec.files.len(),
+        t0.elapsed().as_secs_f64(),
+        r.mismatched_steps,
+        r.first_mismatch,
+        r.max_abs_diff,
+        r.max_abs_diff_u_ref
+    );
+    if r.mismatched_steps > 0 {
+        std::process::exit(1);
+    }
+    Ok(())
+}
+
 fn main() -> Result<()> {
     let cli = Cli::parse();
+    if let Cmd::Replay { mcap, drop_models } = &cli.cmd {
+        return replay(mcap, *drop_models);
+    }
     let dir = cli.world.unwrap_or_else(dcm_world::default_world_dir);
     let world = World::load(&dir).with_context(|| format!("loading world {}", dir.display()))?;
     let mut truth_cfg = dcm_world::SmoothConfig::default();
@@ -150,15 +197,66 @@ fn main() -> Result<()> {
             steps,
             truth,
             out,
+            mcap,
+            no_mcap,
+            mcap_max_mb,
         } => {
             let s = load_scenario(&scenario, steps, &truth)?;
             s.validate(&env.map, truth_of(&env, &s))?;
             let methods = parse_methods(&methods)?;
             std::fs::create_dir_all(&out)?;
+            let toml = std::fs::read_to_string(&scenario).ok();
+            let obstacles = env.map.obstacle_spheres(s.obstacles.spacing);
+            let several = methods.len() > 1;
             let mut runs = vec![];
             for m in methods {
                 let t0 = std::time::Instant::now();
-                let r = run_with(&env, &s, m, cli.publish_hz)?;
+                let path = match &mcap {
+                    _ if no_mcap => None,
+                    None => Some(out.join(format!("{}.mcap", m.label()))),
+                    Some(p) if several => {
+                        let stem = p.file_stem().map_or_else(
+                            || "run".to_string(),
+                            |f| f.to_string_lossy().into_owned(),
+                        );
+                        Some(p.with_file_name(format!("{stem}-{}.mcap", m.label())))
+                    }
+                    Some(p) => Some(p.clone()),
+                };
+                let r = match &path {
+                    None => run_with(&env, &s, m, cli.publish_hz)?,
+                    Some(p) => {
+                        let setup = dcm_sim::record::setup_of(
+                            &s,
+                            toml.clone(),
+                            steps,
+                            truth.clone(),
+                            m,
+                            cli.publish_hz,
+                            &obstacles,
+                        );
+                        let mut sink = dcm_sim::record::McapSink::create(
+                            p,
+                            mcap_max_mb.saturating_mul(1 << 20),
+                            &s,
+                            &setup,
+                        )?;
+                        let r = run_recorded(&env, &s, m, cli.publish_hz, &mut sink)?;
+                        let files = sink.finish()?;
+                        let bytes: u64 = files
+                            .iter()
+                            .filter_map(|f| std::fs::metadata(f).ok())
+                            .map(|md| md.len())
+                            .sum();
+                        println!(
+                            "recorded {} ({} file(s), {:.1} MB)",
+                            p.display(),
+                            files.len(),
+                            bytes as f64 / 1e6
+                        );
+                        r
+                    }
+                };
                 let sm = r.summary();
                 println!(
                     "{:<10} steps={} D_min={:.3} min lambda2 smooth={:.3} nearest={:.3} disconnected steps smooth={} nearest={} first loss={:?} perturbation={:.4} false-certified steps={} goal dist {:.2}->{:.2} m qp solved/recovered/stopped={:?} gp max={} ({:.1}s)",
@@ -289,6 +387,7 @@ fn main() -> Result<()> {
             }
             println!("wrote {}", out.display());
         }
+        Cmd::Replay { .. } => anyhow::bail!("replay is handled before the world is loaded"),
         Cmd::FitKernel {
             scenario,
             samples,

@@ -286,11 +286,60 @@ impl RunResult {
 /// lockstep: a wall-clock limit would make results depend on the machine's load; the
 /// iteration limit still applies, the daemon uses the configured limit).
 pub fn sim_policy(env: &Env, scenario: &Scenario, method: RunMethod) -> Policy {
+    let obstacles = env.map.obstacle_spheres(scenario.obstacles.spacing);
+    policy_with(scenario, method, obstacles)
+}
+
+/// [`sim_policy`] among given obstacle spheres (a replay rebuilds the policy from the
+/// recorded ones, without the world).
+pub fn policy_with(scenario: &Scenario, method: RunMethod, obstacles: Vec<Vec2>) -> Policy {
     let n = scenario.robots.len();
     let mut spec = method.spec(scenario);
     spec.control.qp.time_limit = spec.control.qp.time_limit.max(1.0);
-    let obstacles = env.map.obstacle_spheres(scenario.obstacles.spacing);
     Policy::new(spec, n, obstacles, link_batch(n))
+}
+
+/// What a run shows a [`StepSink`] of one step.
+pub struct StepView<'a> {
+    /// The step's time (ns).
+    pub now_ns: u64,
+    /// The readings the step used (`[i * n + j]`, dB).
+    pub readings: &'a [f64],
+    /// Task places.
+    pub goals: &'a [Vec2],
+    /// Identity of the snapshot the step used, if it used one.
+    pub model: Option<(u64, u64)>,
+    /// The step's record (positions, u_ref, u, the planner's report, the metrics).
+    pub record: &'a StepRecord,
+}
+
+/// Receives a run as it goes (a recording): every snapshot published to the deployed
+/// planner, and every step.
+pub trait StepSink {
+    /// A snapshot `(seq, stamp_ns)` was published.
+    fn snapshot(
+        &mut self,
+        id: (u64, u64),
+        gp: &dcm_core::gp_view::PackedGp<'_>,
+    ) -> anyhow::Result<()>;
+    /// A step finished.
+    fn step(&mut self, view: &StepView<'_>) -> anyhow::Result<()>;
+}
+
+/// A sink that drops everything.
+pub struct NoSink;
+
+impl StepSink for NoSink {
+    fn snapshot(
+        &mut self,
+        _id: (u64, u64),
+        _gp: &dcm_core::gp_view::PackedGp<'_>,
+    ) -> anyhow::Result<()> {
+        Ok(())
+    }
+    fn step(&mut self, _view: &StepView<'_>) -> anyhow::Result<()> {
+        Ok(())
+    }
 }
 
 /// Runs `scenario` with `method` for `scenario.steps` steps; DCM's deployed planner gets
@@ -305,6 +354,17 @@ pub fn run_with(
     scenario: &Scenario,
     method: RunMethod,
     publish_hz: f64,
+) -> anyhow::Result<RunResult> {
+    run_recorded(env, scenario, method, publish_hz, &mut NoSink)
+}
+
+/// [`run_with`], showing every snapshot and step to `sink`.
+pub fn run_recorded(
+    env: &Env,
+    scenario: &Scenario,
+    method: RunMethod,
+    publish_hz: f64,
+    sink: &mut dyn StepSink,
 ) -> anyhow::Result<RunResult> {
     anyhow::ensure!(
         publish_hz.is_finite() && publish_hz > 0.0,
@@ -386,15 +446,18 @@ pub fn run_with(
                 snapshot_seq += 1;
                 snapshot_stamp = now_ns;
                 next_publish = now_ns + publish_ns;
+                sink.snapshot((snapshot_seq, snapshot_stamp), &snapshot.view())?;
             }
         }
         let t_gp = t_gp0.elapsed().as_secs_f64();
 
         // 3. The method's step (the controller's code).
+        let mut model_id = None;
         let model = match (method.method, method.planner, learner.as_mut()) {
             (Method::Oracle, _, _) => ModelInput::Truth(&mut oracle),
             (Method::Dcm, Planner::Exact, Some(m)) => ModelInput::Online(m),
             (Method::Dcm, Planner::Deployed, Some(_)) if snapshot_seq > 0 => {
+                model_id = Some((snapshot_seq, snapshot_stamp));
                 ModelInput::Snapshot(Snapshot {
                     gp: snapshot.view(),
                     form: scenario.barrier,
@@ -471,6 +534,15 @@ pub fn run_with(
             tree_truth_margin,
             false_certified,
         });
+        if let Some(record) = records.last() {
+            sink.step(&StepView {
+                now_ns,
+                readings: &readings,
+                goals: &goals,
+                model: model_id,
+                record,
+            })?;
+        }
         // 5. Move.
         for i in 0..n {
             x[i] += u[i] * scenario.dt;

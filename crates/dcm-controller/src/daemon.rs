@@ -260,6 +260,7 @@ impl Controller {
                 goals: self.goals.as_slice(),
             };
             self.tick.run(&input, &mut self.out);
+            self.out.states_seq = self.ports.states.get().map_or(0, |s| s.header().seq);
         }
         let computed = Instant::now();
         self.publish();

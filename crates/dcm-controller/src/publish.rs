@@ -1,7 +1,9 @@
 //! Filling the outgoing messages in place (into the loaned shared memory) from a
 //! [`TickOutput`].
 
-use dcm_msgs::{CommandMode, ControllerStatus, MsgError, StepOutcome, WheelCommands};
+use dcm_msgs::{
+    CommandMode, ControllerStatus, MsgError, StepOutcome, WheelCommands, status_flags,
+};
 
 use crate::tick::{TickCounters, TickOutput};
 
@@ -55,6 +57,25 @@ pub fn fill_status(
     }
     m.last_step_us = out.work_us;
     m.set_outcome(outcome);
+    m.now_ns = out.now_ns;
+    m.states_seq = out.states_seq;
+    m.perturbation = out.perturbation;
+    m.min_tree_h = out.min_tree_h;
+    m.slack = out.slack;
+    m.tree_h = [[f32::NAN; 2]; dcm_msgs::MAX_ROBOTS];
+    for (dst, h) in m.tree_h.iter_mut().zip(&out.tree_h) {
+        *dst = [h[0] as f32, h[1] as f32];
+    }
+    m.flags = (if out.warming_up {
+        status_flags::WARMING_UP
+    } else {
+        0
+    }) | (if out.task_held {
+        status_flags::TASK_HELD
+    } else {
+        0
+    });
+    m.gp_size = u32::try_from(out.gp_size).unwrap_or(u32::MAX);
     Ok(())
 }
 
@@ -75,6 +96,12 @@ mod tests {
         out.model_seq = 7;
         out.model_age_ms = 40;
         out.work_us = 1234;
+        out.now_ns = 99;
+        out.states_seq = 5;
+        out.tree_h = vec![[1.5, -0.25], [3.0, 2.0]];
+        out.min_tree_h = -0.25;
+        out.perturbation = 0.125;
+        out.task_held = true;
 
         let mut slot = MaybeUninit::<WheelCommands>::uninit();
         let m = WheelCommands::init_in_place(&mut slot);
@@ -114,5 +141,10 @@ mod tests {
         assert_eq!((s.model_seq, s.model_age_ms, s.last_step_us), (7, 40, 1234));
         assert_eq!(s.tree().unwrap(), &[[0, 1], [1, 2]]);
         assert_eq!(s.outcome(), Ok(StepOutcome::Recovered));
+        assert_eq!((s.now_ns, s.states_seq), (99, 5));
+        assert_eq!(s.tree_h[..2], [[1.5, -0.25], [3.0, 2.0]]);
+        assert!(s.tree_h[2][0].is_nan());
+        assert_eq!((s.min_tree_h, s.perturbation), (-0.25, 0.125));
+        assert_eq!(s.flags, status_flags::TASK_HELD);
     }
 }

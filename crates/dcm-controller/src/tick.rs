@@ -169,6 +169,16 @@ pub struct TickOutput {
     /// The tree link with the smallest barrier value over both directions, as robot ids
     /// `[transmitter, receiver]` of that direction, and the value (dB; h < 0: not certified).
     pub weakest_link: Option<([u16; 2], f64)>,
+    /// The tick's clock (`TickInput::now_ns`).
+    pub now_ns: u64,
+    /// `[h(a -> b), h(b -> a)]` of each edge of `tree` (dB), same order.
+    pub tree_h: Vec<[f64; 2]>,
+    /// Smallest h over the tree (dB; NaN: no tree).
+    pub min_tree_h: f64,
+    /// (1/N) sum ||u_i - u_ref_i||^2 of the commands sent (NaN when stopping).
+    pub perturbation: f64,
+    /// `header.seq` of the robot states used (set by the daemon; 0: none).
+    pub states_seq: u64,
     /// Team robots (bit k: the k-th of the team) absent this tick: silent or unusable
     /// after being seen, static obstacles at their last pose, out of the tree, commanded to
     /// stand (graceful degradation; `dcm_core::step::StepPlanner::set_active`).
@@ -188,6 +198,11 @@ impl TickOutput {
             u_ref: vec![Vec2::zeros(); n],
             x: vec![Vec2::zeros(); n],
             tree: Vec::with_capacity(n),
+            now_ns: 0,
+            tree_h: Vec::with_capacity(n),
+            min_tree_h: f64::NAN,
+            perturbation: f64::NAN,
+            states_seq: 0,
             qp: None,
             slack: 0.0,
             rows: [0; 3],
@@ -362,7 +377,11 @@ impl Tick {
         let n = self.ids.len();
         let now = input.now_ns;
         self.counters.ticks += 1;
+        out.now_ns = now;
         out.tree.clear();
+        out.tree_h.clear();
+        out.min_tree_h = f64::NAN;
+        out.perturbation = f64::NAN;
         out.qp = None;
         out.slack = 0.0;
         out.rows = [0; 3];
@@ -482,6 +501,12 @@ impl Tick {
         for (e, &(hab, hba)) in report.tree.iter().zip(&report.tree_h) {
             if let (Some(&a), Some(&b)) = (self.ids.get(e.a), self.ids.get(e.b)) {
                 out.tree.push([a, b]);
+                out.tree_h.push([hab, hba]);
+                out.min_tree_h = if out.min_tree_h.is_nan() {
+                    hab.min(hba)
+                } else {
+                    out.min_tree_h.min(hab).min(hba)
+                };
                 let (link, h) = if hab <= hba {
                     ([a, b], hab)
                 } else {
@@ -555,6 +580,16 @@ impl Tick {
     }
 
     fn finish(&self, input: &TickInput<'_>, out: &mut TickOutput) {
+        out.perturbation = if out.mode == CommandMode::Normal && !out.u.is_empty() {
+            out.u
+                .iter()
+                .zip(&out.u_ref)
+                .map(|(u, r)| (u - r).norm_squared())
+                .sum::<f64>()
+                / out.u.len() as f64
+        } else {
+            f64::NAN
+        };
         out.work_us = u32::try_from(input.started.elapsed().as_micros()).unwrap_or(u32::MAX);
     }
 }

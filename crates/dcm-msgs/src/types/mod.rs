@@ -40,7 +40,7 @@ pub use model::{
 };
 pub use robots::{RobotState, RobotStates, robot_flags};
 pub use rssi::{RssiBatch, RssiSample};
-pub use status::{ControllerStatus, StepOutcome};
+pub use status::{ControllerStatus, StepOutcome, status_flags};
 pub use tasks::TaskPlaces;
 
 /// Most robots one stack handles.

@@ -39,7 +39,8 @@ impl TryFrom<u32> for StepOutcome {
     }
 }
 
-/// Controller counters and its current spanning tree (336 bytes).
+/// Controller counters, its current spanning tree with h per link, and what the tick used
+/// (896 bytes).
 /// Service [`crate::services::STATUS`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -67,6 +68,30 @@ pub struct ControllerStatus {
     pub last_step_us: u32,
     /// A [`StepOutcome`] as `u32`; read it with [`ControllerStatus::outcome`].
     pub outcome: u32,
+    /// The tick's clock (`CLOCK_MONOTONIC` ns): the time the step ran at.
+    pub now_ns: u64,
+    /// `header.seq` of the robot states the tick used (0: none).
+    pub states_seq: u64,
+    /// (1/N) sum ||u_i - u_ref_i||^2 of the commands sent (NaN: the team was stopped).
+    pub perturbation: f64,
+    /// Smallest h over both directions of the tree's links (dB; NaN: no tree).
+    pub min_tree_h: f64,
+    /// The recovery slack of the QP (0 when the hard QP was solved).
+    pub slack: f64,
+    /// `[h(i -> j), h(j -> i)]` of each edge of `tree` (dB), same order.
+    pub tree_h: [[f32; 2]; MAX_ROBOTS],
+    /// [`status_flags`] bits.
+    pub flags: u32,
+    /// Points of the model used.
+    pub gp_size: u32,
+}
+
+/// Bits of [`ControllerStatus::flags`].
+pub mod status_flags {
+    /// The warm-up holds the task.
+    pub const WARMING_UP: u32 = 1 << 0;
+    /// The task is held for a tree link that is not certified.
+    pub const TASK_HELD: u32 = 1 << 1;
 }
 
 zeroable_message!(ControllerStatus, "ControllerStatus");

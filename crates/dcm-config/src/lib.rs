@@ -131,6 +131,37 @@ impl Default for IngestConfig {
     }
 }
 
+/// `[monitor]`: the recorder and live view (`dcm-monitor`, a separate process that only
+/// subscribes).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MonitorConfig {
+    /// The recording's first file (relative to the site file; default
+    /// `<state_dir>/monitor/run.mcap`); `dcm-monitor --mcap` overrides it.
+    pub mcap: Option<PathBuf>,
+    /// Write the recording at all.
+    pub record: bool,
+    /// Bound of one recording part (MiB of messages; 0: one file). Past it the recording goes
+    /// on in `<stem>.1.mcap`, `<stem>.2.mcap`, ...
+    pub max_file_mb: u64,
+    /// The Foxglove WebSocket server's address (the live view); port 0: any free port.
+    pub ws_listen: SocketAddr,
+    /// Serve the live view at all.
+    pub live: bool,
+}
+
+impl Default for MonitorConfig {
+    fn default() -> Self {
+        Self {
+            mcap: None,
+            record: true,
+            max_file_mb: 256,
+            ws_listen: SocketAddr::from(([127, 0, 0, 1], 8765)),
+            live: true,
+        }
+    }
+}
+
 /// `[plausibility]`: the gates every pose and RSSI reading passes before it is published
 /// (bridge) and again before it is learned or logged (ingest). A reading that fails a gate is
 /// counted per robot and reason and never used.
@@ -179,6 +210,8 @@ pub mod bounds {
     pub const MAX_STATE_AGE_MS: u64 = 5000;
     /// Fastest loop (Hz).
     pub const MAX_RATE_HZ: f64 = 1000.0;
+    /// Largest recording part (MiB).
+    pub const MAX_MONITOR_FILE_MB: u64 = 1 << 20;
     /// Fastest model publishing (Hz): a snapshot copy costs ~1 ms at 2000 points.
     pub const MAX_PUBLISH_HZ: f64 = 100.0;
     /// Longest pairing gap (ms): a pose 5 s from its reading is up to 5 m off.
@@ -241,6 +274,9 @@ pub struct SiteConfig {
     /// Plausibility gates (bridge and ingest).
     #[serde(default)]
     pub plausibility: PlausibilityConfig,
+    /// Recorder and live view.
+    #[serde(default)]
+    pub monitor: MonitorConfig,
 }
 
 fn default_prefix() -> String {
@@ -281,6 +317,9 @@ impl Site {
             if p.is_relative() {
                 *p = base.join(&*p);
             }
+        }
+        if let Some(p) = config.monitor.mcap.as_mut().filter(|p| p.is_relative()) {
+            *p = base.join(&*p);
         }
         if let Some(p) = config.key_dir.as_mut().filter(|p| p.is_relative()) {
             *p = base.join(&*p);
@@ -387,6 +426,7 @@ impl Site {
             }
         };
         rate("controller.rate_hz", c.controller.rate_hz, MAX_RATE_HZ)?;
+        within("monitor.max_file_mb", c.monitor.max_file_mb, 0, MAX_MONITOR_FILE_MB)?;
         if c.controller.realtime_priority > 99 {
             return Err(self.invalid(
                 "controller.realtime_priority",

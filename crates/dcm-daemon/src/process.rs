@@ -15,8 +15,15 @@ pub const EXIT_POLL: Duration = Duration::from_millis(20);
 
 /// The order in which a whole stack is stopped: the controller first (the bridge then stops
 /// every robot when the commands expire), then the bridge (it sends Stop to every robot on
-/// SIGTERM), ingest, and the fleet last.
-pub const STOP_ORDER: [&str; 4] = ["dcm-controller", "dcm-bridge", "dcm-ingest", "dcm-fleet"];
+/// SIGTERM), ingest, the fleet, and the monitor (`dcm-monitor`, when it runs) after them all,
+/// so its recording holds the shutdown.
+pub const STOP_ORDER: [&str; 5] = [
+    "dcm-controller",
+    "dcm-bridge",
+    "dcm-ingest",
+    "dcm-fleet",
+    "dcm-monitor",
+];
 
 /// Errors of starting and stopping processes.
 #[derive(Debug, thiserror::Error)]

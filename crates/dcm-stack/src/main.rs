@@ -1,8 +1,9 @@
-//! `dcm-stack run`: the README's main command. Starts `dcm-ingest`, `dcm-controller`,
-//! `dcm-bridge` and `dcm-fleet` as separate processes (binaries next to this one), runs the
+//! `dcm-stack run`: the README's main command. Starts `dcm-monitor` (the recording `run.mcap`
+//! and the live view), `dcm-ingest`, `dcm-controller`, `dcm-bridge` and `dcm-fleet` as
+//! separate processes (binaries next to this one), runs the
 //! site's scenario on the simulated fleet over the real dataset, prints progress once a second,
 //! and at the end (or on Ctrl-C) stops everything with SIGTERM in a safe order (controller
-//! first, so the bridge stops the robots; then bridge, ingest, fleet), then writes
+//! first, so the bridge stops the robots; then bridge, ingest, fleet, monitor), then writes
 //! `summary.md`, the fleet's ground-truth `truth.csv` and plots into the output folder.
 
 mod report;
@@ -29,7 +30,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Start the four processes, run, stop, report.
+    /// Start the five processes, run, stop, report.
     Run {
         /// Site file.
         #[arg(long, default_value = "config/site.toml")]
@@ -135,9 +136,15 @@ fn bin_dir() -> Result<PathBuf> {
 }
 
 /// The daemons this launcher starts.
-const PROCESSES: [&str; 4] = ["dcm-ingest", "dcm-controller", "dcm-bridge", "dcm-fleet"];
+const PROCESSES: [&str; 5] = [
+    "dcm-monitor",
+    "dcm-ingest",
+    "dcm-controller",
+    "dcm-bridge",
+    "dcm-fleet",
+];
 
-/// Builds the four binaries with the profile this launcher was built with (a no-op when they
+/// Builds the five binaries with the profile this launcher was built with (a no-op when they
 /// are up to date), so `cargo run -p dcm-stack -- run` is the only command a user needs.
 fn build_siblings() -> Result<()> {
     let dir = bin_dir()?;
@@ -254,7 +261,13 @@ fn main() -> Result<()> {
         controller_args.extend(["--command-latency-ms".into(), latency.to_string()]);
         println!("dcm-stack: the controller accounts for {latency} ms of command latency");
     }
+    // The monitor first, so its recording starts before the first message; it only
+    // subscribes (docs/ARCHITECTURE.md).
+    let mcap = out.join("run.mcap");
+    let mut monitor_args = site_arg.clone();
+    monitor_args.extend(["--mcap".into(), mcap.display().to_string()]);
     let mut procs = [
+        spawn("dcm-monitor", &monitor_args, &logs)?,
         spawn("dcm-ingest", &site_arg, &logs)?,
         spawn("dcm-controller", &controller_args, &logs)?,
         spawn("dcm-bridge", &site_arg, &logs)?,
@@ -306,6 +319,14 @@ fn main() -> Result<()> {
     }
     let summary = report::write(&fleet_dir.join("truth.csv"), &s, &out)?;
     println!("{summary}");
+    if let Ok(md) = std::fs::metadata(&mcap) {
+        println!(
+            "recording: {} ({:.1} MB; open it in the Foxglove app with the layout \
+             config/foxglove-layout.json)",
+            mcap.display(),
+            md.len() as f64 / 1e6
+        );
+    }
     println!("wrote {}", out.display());
     if let Some(f) = failed {
         bail!(f);

@@ -426,7 +426,12 @@ impl Site {
             }
         };
         rate("controller.rate_hz", c.controller.rate_hz, MAX_RATE_HZ)?;
-        within("monitor.max_file_mb", c.monitor.max_file_mb, 0, MAX_MONITOR_FILE_MB)?;
+        within(
+            "monitor.max_file_mb",
+            c.monitor.max_file_mb,
+            0,
+            MAX_MONITOR_FILE_MB,
+        )?;
         if c.controller.realtime_priority > 99 {
             return Err(self.invalid(
                 "controller.realtime_priority",

@@ -1,9 +1,7 @@
 //! Filling the outgoing messages in place (into the loaned shared memory) from a
 //! [`TickOutput`].
 
-use dcm_msgs::{
-    CommandMode, ControllerStatus, MsgError, StepOutcome, WheelCommands, status_flags,
-};
+use dcm_msgs::{CommandMode, ControllerStatus, MsgError, StepOutcome, WheelCommands, status_flags};
 
 use crate::tick::{TickCounters, TickOutput};
 

@@ -69,7 +69,8 @@ fn real_main(args: &Args) -> Result<()> {
             opts.mcap
                 .as_ref()
                 .map_or_else(|| "off".into(), |p| p.display().to_string()),
-            opts.live.map_or_else(|| "off".into(), |a| format!("ws://{a}")),
+            opts.live
+                .map_or_else(|| "off".into(), |a| format!("ws://{a}")),
         );
         return Ok(());
     }

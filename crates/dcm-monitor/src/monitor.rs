@@ -198,7 +198,8 @@ impl Monitor {
         self.wrote(r);
     }
 
-    /// Robot states: `/dcm/states`, `/tf`, `/robots`.
+    /// Robot states: `/dcm/states` (every robot), `/tf` and `/robots` (the robots flagged
+    /// ALIVE).
     pub fn on_states(&mut self, m: &RobotStates) {
         let Ok(robots) = m.as_slice() else {
             self.counters.invalid += 1;
@@ -214,10 +215,14 @@ impl Monitor {
                 y: r.y,
                 theta: r.theta,
             };
+            let alive = r.has(robot_flags::ALIVE);
             if let Some(k) = self.index(r.id) {
-                self.poses[k] = r.has(robot_flags::ALIVE).then_some(p);
+                self.poses[k] = alive.then_some(p);
             }
-            poses.push(p);
+            // A robot not heard from has no pose to show (the bridge publishes zeros).
+            if alive {
+                poses.push(p);
+            }
         }
         let msg = States {
             t_ns: m.header().stamp_ns,
@@ -400,7 +405,10 @@ impl Monitor {
                 Ok(StepOutcome::Solved | StepOutcome::Recovered) => Level::Info,
                 _ => Level::Warning,
             };
-            self.log(level, &format!("tick {}: controller outcome {outcome}", s.tick));
+            self.log(
+                level,
+                &format!("tick {}: controller outcome {outcome}", s.tick),
+            );
             self.outcome = Some(s.outcome);
         }
         if held != self.held {
@@ -526,7 +534,11 @@ pub fn run(site: &Site, opts: &MonitorOptions, stop: &Arc<AtomicBool>) -> Result
                 })
                 .start_blocking()
                 .with_context(|| format!("starting the live view on {addr}"))?;
-            tracing::info!("live view: ws://{}:{} (Foxglove: open connection, Foxglove WebSocket)", addr.ip(), h.port());
+            tracing::info!(
+                "live view: ws://{}:{} (Foxglove: open connection, Foxglove WebSocket)",
+                addr.ip(),
+                h.port()
+            );
             println!("dcm-monitor: live view on ws://{}:{}", addr.ip(), h.port());
             Some(h)
         }

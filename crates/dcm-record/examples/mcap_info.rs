@@ -30,10 +30,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         size as f64 / 1e6,
         rec.messages.len()
     );
-    println!("| topic | schema | messages | bytes | span (s) | rate (Hz) |\n|---|---|---|---|---|---|");
+    println!(
+        "| topic | schema | messages | bytes | span (s) | rate (Hz) |\n|---|---|---|---|---|---|"
+    );
     for (t, (schema, n, bytes, t0, t1)) in &topics {
         let span = (t1 - t0) as f64 * 1e-9;
-        let rate = if span > 0.0 { (n - 1) as f64 / span } else { 0.0 };
+        let rate = if span > 0.0 {
+            (n - 1) as f64 / span
+        } else {
+            0.0
+        };
         println!("| {t} | {schema} | {n} | {bytes} | {span:.2} | {rate:.1} |");
     }
     Ok(())

@@ -157,7 +157,10 @@ fn controller_status_layout() {
     assert_eq!(offset_of!(ControllerStatus, tree_h), 376);
     assert_eq!(offset_of!(ControllerStatus, flags), 888);
     assert_eq!(offset_of!(ControllerStatus, gp_size), 892);
-    assert_eq!(size_of::<ControllerStatus>(), 72 + 256 + 4 + 4 + 5 * 8 + 512 + 4 + 4);
+    assert_eq!(
+        size_of::<ControllerStatus>(),
+        72 + 256 + 4 + 4 + 5 * 8 + 512 + 4 + 4
+    );
     assert_eq!(size_of::<ControllerStatus>(), 896);
 }
 

@@ -1,7 +1,8 @@
 //! `dcm-stack run` with its monitor: the run writes `run.mcap`, which read back with the
 //! `mcap` reader holds every topic with the counts the stack's own sequence numbers and tick
 //! counter say it sent (nothing lost), in time order; during the run a WebSocket client
-//! speaking the Foxglove protocol receives the robots' poses from the live view.
+//! speaking the Foxglove protocol receives the robots' poses from the live view; replaying the
+//! recording through the controller's tick reproduces its commands.
 
 mod common;
 use common::ROOT;
@@ -277,6 +278,25 @@ fn stack_run_records_every_topic_and_serves_the_live_view() {
         last_seq = s.seq;
         assert_eq!(s.alpha.len(), s.x.len());
     }
+    // The replay through the controller's own tick reproduces the commands and trees of
+    // every tick from the first, bit for bit (a tick may differ only when an RSSI batch was
+    // published within 2 ms of its clock: the one input whose timing the recording cannot
+    // pin; none did in our runs).
+    let site = dcm_config::Site::load(&site_path).unwrap();
+    let r = dcm_sim::replay_stack::replay_stack(&rec, &site).unwrap();
+    assert_eq!(r.first_tick, 1, "{r:?}");
+    assert_eq!((r.missing_inputs, r.unpaired), (0, 0), "{r:?}");
+    let ticks = status.iter().filter(|s| s.outcome != "shutdown").count();
+    assert_eq!(r.ticks, ticks, "{r:?}");
+    assert!(r.differing <= r.racing, "{r:?}");
+    assert!(r.identical as f64 >= 0.95 * r.ticks as f64, "{r:?}");
+    // Without the snapshots the same replay differs (the comparison can fail).
+    let mut no_model = rec.clone();
+    no_model.messages.retain(|m| m.topic != topics::MODEL);
+    let r = dcm_sim::replay_stack::replay_stack(&no_model, &site).unwrap();
+    assert!(r.missing_inputs > 0 && r.differing > r.racing, "{r:?}");
+    println!("{r:?}");
+
     // The whole file in log-time order (one writer).
     let mut prev = 0;
     for m in &rec.messages {

@@ -378,6 +378,7 @@ impl Monitor {
             model_seq: s.model_seq,
             warming_up: s.flags & status_flags::WARMING_UP != 0,
             task_held: held,
+            states_seq: s.states_seq,
         };
         let r = self.rec.json(topics::STATUS, t, &status);
         self.wrote(r);

@@ -78,6 +78,10 @@ pub struct Status {
     pub warming_up: bool,
     /// The task was held for an uncertified tree link.
     pub task_held: bool,
+    /// `seq` of the robot states the controller's tick used (daemons; 0: none or the
+    /// simulator).
+    #[serde(default)]
+    pub states_seq: u64,
 }
 
 /// One tree link with its barrier values.
@@ -246,7 +250,7 @@ pub struct Tasks {
 pub fn json_schema(topic: &str) -> &'static str {
     match topic {
         STATUS => {
-            r#"{"type":"object","properties":{"t_ns":{"type":"integer"},"tick":{"type":"integer"},"outcome":{"type":"string"},"lambda2":{"type":["number","null"]},"d_min":{"type":["number","null"]},"perturbation":{"type":["number","null"]},"tick_us":{"type":"number"},"slack":{"type":["number","null"]},"min_tree_h":{"type":["number","null"]},"gp_size":{"type":"integer"},"model_seq":{"type":"integer"},"warming_up":{"type":"boolean"},"task_held":{"type":"boolean"}}}"#
+            r#"{"type":"object","properties":{"t_ns":{"type":"integer"},"tick":{"type":"integer"},"outcome":{"type":"string"},"lambda2":{"type":["number","null"]},"d_min":{"type":["number","null"]},"perturbation":{"type":["number","null"]},"tick_us":{"type":"number"},"slack":{"type":["number","null"]},"min_tree_h":{"type":["number","null"]},"gp_size":{"type":"integer"},"model_seq":{"type":"integer"},"warming_up":{"type":"boolean"},"task_held":{"type":"boolean"},"states_seq":{"type":"integer"}}}"#
         }
         TREE => {
             r#"{"type":"object","properties":{"t_ns":{"type":"integer"},"edges":{"type":"array","items":{"type":"object","properties":{"a":{"type":"integer"},"b":{"type":"integer"},"h_ab":{"type":["number","null"]},"h_ba":{"type":["number","null"]}}}}}}"#

@@ -29,6 +29,7 @@ fn status(k: u64, lambda2: f64) -> Status {
         model_seq: 1,
         warming_up: false,
         task_held: false,
+        states_seq: 0,
     }
 }
 

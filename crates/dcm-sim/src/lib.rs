@@ -7,5 +7,6 @@ pub mod csv;
 pub mod plot;
 pub mod record;
 pub mod replay;
+pub mod replay_stack;
 pub mod run;
 pub mod sweep;

@@ -70,9 +70,13 @@ enum Cmd {
     Replay {
         /// The recording (its first part).
         mcap: PathBuf,
-        /// Drop the recorded model snapshots (a negative control: the commands then differ).
+        /// Drop the recorded model snapshots (a negative control: the commands then differ;
+        /// `experiment` recordings).
         #[arg(long)]
         drop_models: bool,
+        /// The site of a `dcm-monitor` recording (default: the one it names).
+        #[arg(long)]
+        site: Option<PathBuf>,
     },
     /// Team sizes x seeded trials x methods: a summary table and error-bar plots.
     Sweep {
@@ -153,9 +157,43 @@ fn load_scenario(
     Ok(s)
 }
 
-fn replay(mcap: &std::path::Path, drop_models: bool) -> Result<()> {
+fn replay(mcap: &std::path::Path, drop_models: bool, site: Option<&std::path::Path>) -> Result<()> {
     let t0 = std::time::Instant::now();
     let rec = dcm_record::reader::read_parts(mcap)?;
+    let setup: Option<dcm_record::topics::Setup> = match rec.topic(dcm_record::topics::SETUP).next()
+    {
+        Some(m) => Some(m.json()?),
+        None => None,
+    };
+    if let Some(setup) = setup.filter(|s| s.source == "dcm-monitor") {
+        let path = match (site, &setup.site) {
+            (Some(p), _) => p.to_path_buf(),
+            (None, Some(p)) => PathBuf::from(p),
+            (None, None) => anyhow::bail!("the recording names no site: pass --site"),
+        };
+        let site = dcm_config::Site::load(&path)
+            .with_context(|| format!("loading the site {}", path.display()))?;
+        let r = dcm_sim::replay_stack::replay_stack(&rec, &site)?;
+        println!(
+            "replayed {} controller ticks from tick {} ({} snapshots, {} files) in {:.1} s through the controller's tick: {} identical, {} differ (first {:?}; {} with an RSSI batch racing the tick), max wheel difference {} units, {} ticks with inputs missing, {} unpaired",
+            r.ticks,
+            r.first_tick,
+            r.snapshots,
+            rec.files.len(),
+            t0.elapsed().as_secs_f64(),
+            r.identical,
+            r.differing,
+            r.first_difference,
+            r.racing,
+            r.max_wheel_diff,
+            r.missing_inputs,
+            r.unpaired
+        );
+        if r.differing > r.racing {
+            std::process::exit(1);
+        }
+        return Ok(());
+    }
     let r = dcm_sim::replay::replay(&rec, dcm_sim::replay::ReplayOptions { drop_models })?;
     println!(
         "replayed {} steps of {} ({} snapshots, {} files) in {:.1} s: {} steps differ (first {:?}), max |du| = {:e} m/s, max |du_ref| = {:e} m/s",
@@ -177,8 +215,13 @@ fn replay(mcap: &std::path::Path, drop_models: bool) -> Result<()> {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    if let Cmd::Replay { mcap, drop_models } = &cli.cmd {
-        return replay(mcap, *drop_models);
+    if let Cmd::Replay {
+        mcap,
+        drop_models,
+        site,
+    } = &cli.cmd
+    {
+        return replay(mcap, *drop_models, site.as_deref());
     }
     let dir = cli.world.unwrap_or_else(dcm_world::default_world_dir);
     let world = World::load(&dir).with_context(|| format!("loading world {}", dir.display()))?;

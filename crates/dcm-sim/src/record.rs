@@ -201,6 +201,7 @@ impl StepSink for McapSink {
                 model_seq: v.model.map_or(0, |m| m.0),
                 warming_up: t < self.warmup_ns,
                 task_held: r.report.task_held,
+                states_seq: 0,
             },
         )?;
         self.rec.json(topics::TREE, t, &Tree { t_ns: t, edges })?;

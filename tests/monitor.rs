@@ -87,13 +87,11 @@ fn live_poses(port: u16, want: usize, timeout: Duration) -> Vec<(u64, PosesInFra
                     }
                 }
             }
-            Message::Binary(b) => {
-                // Opcode 1 (message data), subscription id, log time, payload.
-                if b.first() == Some(&1) && b.len() >= 13 {
-                    assert_eq!(u32::from_le_bytes(b[1..5].try_into().unwrap()), 7);
-                    let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
-                    out.push((t, PosesInFrame::decode(&b[13..]).unwrap()));
-                }
+            // Opcode 1 (message data), subscription id, log time, payload.
+            Message::Binary(b) if b.first() == Some(&1) && b.len() >= 13 => {
+                assert_eq!(u32::from_le_bytes(b[1..5].try_into().unwrap()), 7);
+                let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                out.push((t, PosesInFrame::decode(&b[13..]).unwrap()));
             }
             _ => {}
         }

@@ -460,7 +460,7 @@ impl Monitor {
         let r = self.rec.raw(topics::MODEL, t, &buf);
         self.buf = buf;
         self.wrote(r);
-        if self.counters.models == 1 || self.counters.models % 20 == 0 {
+        if self.counters.models == 1 || self.counters.models.is_multiple_of(20) {
             self.log(
                 Level::Info,
                 &format!("model snapshot {seq}: {} points", x.len()),

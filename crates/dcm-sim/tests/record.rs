@@ -204,5 +204,50 @@ fn experiment_recording_holds_every_topic_and_replays_bit_identically() {
         .unwrap();
     assert!(st.success());
     assert!(!none.join("mccst-1.2.mcap").exists());
+    // The shipped Foxglove layout plots fields the recording has.
+    let layout: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(root().join("config/foxglove-layout.json")).unwrap(),
+    )
+    .unwrap();
+    let status = serde_json::to_value(
+        dcm.topic(topics::STATUS)
+            .nth(60)
+            .unwrap()
+            .json::<Status>()
+            .unwrap(),
+    )
+    .unwrap();
+    let mut plotted = 0;
+    for (id, panel) in layout["configById"].as_object().unwrap() {
+        for p in panel["paths"].as_array().into_iter().flatten() {
+            let path = p["value"].as_str().unwrap();
+            let field = path
+                .strip_prefix("/dcm/status.")
+                .unwrap_or_else(|| panic!("{id}: {path}"));
+            assert!(
+                status[field].is_number(),
+                "{id}: {path} is not a number in {status}"
+            );
+            plotted += 1;
+        }
+        for t in panel["topics"]
+            .as_object()
+            .into_iter()
+            .flatten()
+            .map(|(t, _)| t)
+        {
+            assert!(
+                dcm.topic(t).next().is_some(),
+                "{id}: topic {t} is not recorded"
+            );
+        }
+        if let Some(t) = panel["topicPath"].as_str() {
+            assert!(
+                dcm.topic(t).next().is_some(),
+                "{id}: topic {t} is not recorded"
+            );
+        }
+    }
+    assert_eq!(plotted, 5);
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -109,6 +109,15 @@ enum Cmd {
         #[arg(long, default_value = "results/sweep")]
         out: PathBuf,
     },
+    /// Draws a recording (`experiment`'s or `dcm-monitor`'s) from above: the robots' paths,
+    /// the last tree coloured by h (dB labels), the task places.
+    Render {
+        /// The recording (its first part).
+        mcap: PathBuf,
+        /// The PNG to write.
+        #[arg(long, default_value = "recording.png")]
+        out: PathBuf,
+    },
     /// Learns sigma_f, l and the noise variance by maximum marginal likelihood on a random
     /// subsample of the world's survey data (readings >= psi, labels R - eps).
     FitKernel {
@@ -428,6 +437,19 @@ fn main() -> Result<()> {
                 };
                 plot::sweep(&of, &out.join(file))?;
             }
+            println!("wrote {}", out.display());
+        }
+        Cmd::Render { mcap, out } => {
+            let rec = dcm_record::reader::read_parts(&mcap)?;
+            let name = mcap
+                .file_name()
+                .map_or_else(String::new, |f| f.to_string_lossy().into_owned());
+            plot::recording(
+                &env.map,
+                &rec,
+                &format!("{name}: paths (/tf), last tree (/dcm/tree, h in dB)"),
+                &out,
+            )?;
             println!("wrote {}", out.display());
         }
         Cmd::Replay { .. } => anyhow::bail!("replay is handled before the world is loaded"),

@@ -93,7 +93,7 @@ pub fn metrics(runs: &[RunResult], r_s: f64, dt: f64, path: &Path) -> Result<()>
 
 fn map_chart<'a, DB: DrawingBackend + 'a>(
     area: &'a DrawingArea<DB, plotters::coord::Shift>,
-    env: &Env,
+    map: &dcm_world::OccupancyMap,
     caption: &str,
 ) -> Result<
     ChartContext<
@@ -102,7 +102,7 @@ fn map_chart<'a, DB: DrawingBackend + 'a>(
         Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
     >,
 > {
-    let b = env.map.bounds();
+    let b = map.bounds();
     let mut chart = ChartBuilder::on(area)
         .caption(caption, ("sans-serif", 20))
         .margin(10)
@@ -111,9 +111,9 @@ fn map_chart<'a, DB: DrawingBackend + 'a>(
         .build_cartesian_2d(b.min.x..b.max.x, b.min.y..b.max.y)
         .map_err(err)?;
     chart.configure_mesh().disable_mesh().draw().map_err(err)?;
-    let res = env.map.resolution();
+    let res = map.resolution();
     chart
-        .draw_series(env.map.occupied_centers().iter().map(|c| {
+        .draw_series(map.occupied_centers().iter().map(|c| {
             Rectangle::new(
                 [
                     (c.x - res / 2.0, c.y - res / 2.0),
@@ -137,7 +137,7 @@ pub fn trajectories(env: &Env, run: &RunResult, goals: &[Vec2], path: &Path) -> 
     root.fill(&WHITE).map_err(err)?;
     let mut chart = map_chart(
         &root,
-        env,
+        &env.map,
         &format!("{}: trajectories and final tree", run.method.label()),
     )?;
     let n = run.final_x.len();
@@ -255,7 +255,7 @@ pub fn prediction(
     root.fill(&WHITE).map_err(err)?;
     let panels = root.split_evenly((1, 3));
     for (panel, (title, vals)) in panels.iter().zip(fields.iter()) {
-        let mut chart = map_chart(panel, env, title)?;
+        let mut chart = map_chart(panel, &env.map, title)?;
         chart
             .draw_series(pts.iter().zip(vals.iter()).map(|(p, v)| {
                 let c = if v.abs() < 0.25 {
@@ -359,6 +359,100 @@ pub fn sweep(rows: &[SweepRow], path: &Path) -> Result<()> {
             .border_style(BLACK)
             .draw()
             .map_err(err)?;
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+/// A recording seen from above (the README's picture when the Foxglove app cannot run): each
+/// robot's path from `/tf`, the last tree from `/dcm/tree` at the last poses, red where a
+/// direction has h < 0 and green where both are certified, and the task places of the last
+/// `/scene`.
+pub fn recording(
+    map: &dcm_world::OccupancyMap,
+    rec: &dcm_record::reader::Recording,
+    title: &str,
+    path: &Path,
+) -> Result<()> {
+    use dcm_record::foxglove::messages::{FrameTransforms, SceneUpdate};
+    use dcm_record::topics::{self, Tree};
+    use std::collections::BTreeMap;
+    dcm_plot::register_font();
+    let mut paths: BTreeMap<u16, Vec<(f64, f64)>> = BTreeMap::new();
+    for m in rec.topic(topics::TF) {
+        let tf: FrameTransforms = m.proto()?;
+        for t in tf.transforms {
+            let (Some(id), Some(p)) = (
+                t.child_frame_id
+                    .strip_prefix("robot_")
+                    .and_then(|i| i.parse::<u16>().ok()),
+                t.translation,
+            ) else {
+                continue;
+            };
+            paths.entry(id).or_default().push((p.x, p.y));
+        }
+    }
+    if paths.is_empty() {
+        anyhow::bail!("the recording has no /tf poses");
+    }
+    let b = map.bounds();
+    let w = 800u32;
+    let h = ((b.max.y - b.min.y) / (b.max.x - b.min.x) * f64::from(w)) as u32 + 40;
+    let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let mut chart = map_chart(&root, map, title)?;
+    for (k, (_, pts)) in paths.iter().enumerate() {
+        let c = color(k);
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))
+            .map_err(err)?;
+        if let (Some(&a), Some(&z)) = (pts.first(), pts.last()) {
+            chart
+                .draw_series([
+                    Circle::new(a, 5, c.filled()),
+                    Circle::new(z, 8, c.stroke_width(2)),
+                ])
+                .map_err(err)?;
+        }
+    }
+    if let Some(scene) = rec.topic(topics::SCENE).last() {
+        let s: SceneUpdate = scene.proto()?;
+        for e in s.entities.iter().filter(|e| e.id == "goals") {
+            for (k, c) in e.cubes.iter().enumerate() {
+                if let Some(p) = c.pose.and_then(|p| p.position) {
+                    chart
+                        .draw_series([Cross::new((p.x, p.y), 8, color(k).stroke_width(3))])
+                        .map_err(err)?;
+                }
+            }
+        }
+    }
+    if let Some(t) = rec.topic(topics::TREE).last() {
+        let t: Tree = t.json()?;
+        for e in &t.edges {
+            let (Some(a), Some(bb)) = (
+                paths.get(&e.a).and_then(|p| p.last()),
+                paths.get(&e.b).and_then(|p| p.last()),
+            ) else {
+                continue;
+            };
+            let h = match (e.h_ab, e.h_ba) {
+                (Some(x), Some(y)) => x.min(y),
+                _ => f64::NAN,
+            };
+            let c = if h >= 0.0 { RGBColor(20, 160, 40) } else { RED };
+            chart
+                .draw_series(LineSeries::new(vec![*a, *bb], c.stroke_width(3)))
+                .map_err(err)?;
+            chart
+                .draw_series([Text::new(
+                    format!("{h:.1}"),
+                    ((a.0 + bb.0) / 2.0, (a.1 + bb.1) / 2.0),
+                    ("sans-serif", 14),
+                )])
+                .map_err(err)?;
+        }
     }
     root.present().map_err(err)?;
     Ok(())

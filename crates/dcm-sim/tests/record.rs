@@ -159,6 +159,18 @@ fn experiment_recording_holds_every_topic_and_replays_bit_identically() {
         "{r:?}"
     );
 
+    // The recording drawn from above (the README's picture).
+    let png = out.join("render.png");
+    let st = sim()
+        .arg("render")
+        .arg(out.join("dcm.mcap"))
+        .arg("--out")
+        .arg(&png)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    assert!(std::fs::metadata(&png).unwrap().len() > 10_000);
+
     // A corrupt recording is a clear error.
     let bad_file = out.join("bad.mcap");
     let bytes = std::fs::read(out.join("dcm.mcap")).unwrap();

@@ -1,0 +1,169 @@
+//! The stack beyond one machine: `dcm-gateway serve` on the stack's host bridges the
+//! controller's status and task places to Zenoh; `dcm-gateway remote` in a second process,
+//! connected only through Zenoh (TCP on loopback, no scouting), receives every status in
+//! order and sets the task places, which the controller then uses. The gateway never opens
+//! the commands service: the bridge keeps receiving the controller's commands.
+
+mod common;
+use dcm_bench::stack::Proc;
+use dcm_msgs::ports::DcmNode;
+use dcm_msgs::types::{TaskPlaces, WheelCommands};
+use std::net::TcpListener;
+use std::time::{Duration, Instant};
+
+const N: usize = 5;
+
+#[test]
+fn a_remote_monitor_through_zenoh_receives_the_status_and_sets_tasks() {
+    let bins = common::built_bins(&[
+        "dcm-gateway",
+        "dcm-ingest",
+        "dcm-controller",
+        "dcm-bridge",
+        "dcm-fleet",
+    ]);
+    let dir = std::env::temp_dir().join(format!("dcm-zenoh-e2e-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let prefix = dcm_msgs::services::unique_prefix("zen");
+    let base = common::free_udp_block(N as u16 + 1, 5);
+    let site = common::loopback_site(
+        "zenoh-e2e",
+        &dir,
+        &prefix,
+        base + 1,
+        N,
+        std::net::SocketAddr::from(([127, 0, 0, 1], base)),
+    );
+    let site_path = dir.join("site.toml");
+    std::fs::write(&site_path, site).unwrap();
+    let key_dir = common::provision_keys(&dir, N);
+    let zport = TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .unwrap()
+        .port();
+    let endpoint = format!("tcp/127.0.0.1:{zport}");
+    let site_args = vec!["--site".to_string(), site_path.display().to_string()];
+    let mut procs = common::Reap(vec![]);
+    for name in ["dcm-ingest", "dcm-controller", "dcm-bridge"] {
+        let p = Proc::start(&bins, name, &site_args, common::log_file(&dir, name)).unwrap();
+        procs.0.push(p);
+    }
+    let fleet = common::fleet_args(&format!("127.0.0.1:{base}"), base + 1, &dir, &key_dir);
+    procs.0.push(
+        Proc::start(
+            &bins,
+            "dcm-fleet",
+            &fleet,
+            common::log_file(&dir, "dcm-fleet"),
+        )
+        .unwrap(),
+    );
+    let mut gw_args = vec!["serve".to_string()];
+    gw_args.extend(site_args.iter().cloned());
+    gw_args.extend(["--listen".to_string(), endpoint.clone()]);
+    procs.0.push(
+        Proc::start(
+            &bins,
+            "dcm-gateway",
+            &gw_args,
+            common::log_file(&dir, "dcm-gateway"),
+        )
+        .unwrap(),
+    );
+
+    // New task places: each robot's start shifted by 0.1 m in x (valid, free, distinct from
+    // the scenario's goals).
+    let starts = dcm_config::Site::load(&site_path)
+        .unwrap()
+        .scenario
+        .starts();
+    let goals: Vec<[f64; 2]> = starts.iter().map(|s| [s.x + 0.1, s.y]).collect();
+    let arg: String = goals
+        .iter()
+        .map(|g| format!("{},{}", g[0], g[1]))
+        .collect::<Vec<_>>()
+        .join(";");
+    std::thread::sleep(Duration::from_secs(2));
+    // The stack side, watched from this process over iceoryx2 while the remote runs (the
+    // gateway holds the task places writer only around a publication).
+    let node = DcmNode::new("zenoh-test", &prefix).unwrap();
+    let mut tasks = node.latest::<TaskPlaces>().unwrap();
+    let remote = std::process::Command::new(bins.join("dcm-gateway"))
+        .args([
+            "remote",
+            "--connect",
+            &endpoint,
+            "--prefix",
+            &prefix,
+            "--watch-s",
+            "6",
+            // `=`: the places start with a minus sign.
+            &format!("--set-tasks={arg}"),
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut got: Option<Vec<[f64; 2]>> = None;
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(15) {
+        if tasks.poll().unwrap_or(false)
+            && let Some(t) = tasks.get()
+        {
+            got = t.as_slice().ok().map(<[_]>::to_vec);
+        }
+        if got.is_some() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let out = remote.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "remote failed: {stdout}\n{}\ngateway log: {}",
+        String::from_utf8_lossy(&out.stderr),
+        std::fs::read_to_string(dir.join("dcm-gateway.log")).unwrap_or_default()
+    );
+    let ticks: Vec<u64> = stdout
+        .lines()
+        .filter_map(|l| l.strip_prefix("status tick="))
+        .filter_map(|l| l.split(' ').next()?.parse().ok())
+        .collect();
+    // 6 s at 20 Hz, every tick in order, none repeated or lost once connected.
+    assert!(
+        ticks.len() >= 80,
+        "{} statuses through Zenoh:\n{stdout}",
+        ticks.len()
+    );
+    for w in ticks.windows(2) {
+        assert_eq!(w[1], w[0] + 1, "a status was lost or reordered");
+    }
+    assert!(stdout.contains("tasks ack id=1 accepted=true"), "{stdout}");
+    let summary = stdout.lines().find(|l| l.starts_with("received")).unwrap();
+    println!("{summary}");
+
+    // The places reached the stack's task service, and the controller took them.
+    assert_eq!(got.expect("task places on the stack's service"), goals);
+    let t0 = Instant::now();
+    let log = loop {
+        let l = std::fs::read_to_string(dir.join("dcm-controller.log")).unwrap_or_default();
+        if l.contains("task places seq") || t0.elapsed() > Duration::from_secs(3) {
+            break l;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(
+        log.contains("in use"),
+        "the controller did not take the places: {log}"
+    );
+    // The command path is the controller's alone and still flowing.
+    let mut cmds = node.latest::<WheelCommands>().unwrap();
+    let seen = (0..100).any(|_| {
+        std::thread::sleep(Duration::from_millis(10));
+        cmds.poll().unwrap_or(false)
+    });
+    assert!(seen, "no commands after the remote's task change");
+    let _ = std::fs::remove_dir_all(&dir);
+}

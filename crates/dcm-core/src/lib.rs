@@ -28,6 +28,7 @@ pub mod gp_dense;
 pub mod gp_view;
 pub mod graph;
 pub mod link;
+pub mod local_hold;
 pub mod policy;
 pub mod prior;
 pub mod qp;

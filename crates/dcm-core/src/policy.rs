@@ -175,7 +175,7 @@ impl Policy {
             .with_prior(spec.prior, spec.eps)
             .with_evaluation(evaluation);
         let mut planner = StepPlanner::new(n);
-        if spec.control.retrace {
+        if spec.control.retrace || (spec.control.hold_local && spec.control.commit_tree) {
             planner.reserve_trail(spec.control.retrace_capacity);
         }
         Self {
@@ -370,6 +370,8 @@ impl Policy {
             // Only the residual guard reads them.
             self.planner.set_readings(input.readings, self.spec.eps);
         }
+        self.planner
+            .set_team_still(warming_up && self.spec.task.warmup_still);
         self.planner.step(
             &mut links,
             x,

@@ -10,6 +10,7 @@ use crate::Vec2;
 use crate::cbf::{CbfRow, collision_row, connectivity_row, link_margin, obstacle_row};
 use crate::graph::{Edge, UnionFind, minimum_spanning_tree};
 use crate::link::{LinkEval, LinkModel, LinkQuery};
+use crate::local_hold::{LocalHold, LocalHoldCounts};
 use crate::qp::{QpOutcome, solve};
 use crate::trail::Trail;
 use std::time::Instant;
@@ -130,6 +131,14 @@ pub struct StepPlanner {
     resid_stats: (u64, f64, f64),
     /// The tree has been certified at some step.
     certified_once: bool,
+    /// The whole team stands this step ([`StepPlanner::set_team_still`]).
+    team_still: bool,
+    /// The local hold (`ControlParams::hold_local` with `commit_tree`).
+    local: LocalHold,
+    /// The rows before the local hold fixed its robots' controls (a second solve).
+    rows_orig: Vec<CbfRow>,
+    /// What the local hold decided in the last step.
+    local_counts: LocalHoldCounts,
 }
 
 impl StepPlanner {
@@ -167,7 +176,30 @@ impl StepPlanner {
             resid: vec![0.0; n * n],
             readings: vec![f64::NAN; n * n],
             resid_stats: (0, 0.0, 0.0),
+            team_still: false,
+            local: LocalHold::new(n, 1),
+            rows_orig: Vec::with_capacity(4 * m + 64 * n),
+            local_counts: LocalHoldCounts::default(),
         }
+    }
+
+    /// Says whether the whole team stands still this step whatever the planner computes
+    /// (the warm-up). With `ControlParams::commit_tree`, the measured edges are candidates
+    /// of the tree only then (and on the first step): a configuration that does not change
+    /// keeps every true link true, whichever tree is chosen.
+    pub fn set_team_still(&mut self, still: bool) {
+        self.team_still = still;
+    }
+
+    /// The local hold's state (`ControlParams::hold_local` with `commit_tree`): which robots
+    /// stood still and which walked back in the last step.
+    pub fn local_hold(&self) -> &LocalHold {
+        &self.local
+    }
+
+    /// What the local hold decided in the last step.
+    pub fn local_counts(&self) -> LocalHoldCounts {
+        self.local_counts
     }
 
     /// This step's readings (`readings[i * n + j]`: R of i -> j in dB, NaN when there is
@@ -250,6 +282,7 @@ impl StepPlanner {
         if self.active[..] != *active {
             self.active.copy_from_slice(active);
             self.trail.clear();
+            self.local.clear();
             self.certified_once = false;
             self.invalidate_ranking();
         }
@@ -263,6 +296,7 @@ impl StepPlanner {
     /// first step) and empties it.
     pub fn reserve_trail(&mut self, capacity: usize) {
         self.trail = Trail::new(self.n, capacity);
+        self.local = LocalHold::new(self.n, capacity);
         self.certified_once = false;
     }
 
@@ -294,8 +328,16 @@ impl StepPlanner {
     }
 
     /// The weight of eq. weight_gaussian, raised by [`UNCERTIFIED_PENALTY`] unless certified.
-    fn weight(e: &[LinkEval], i: usize, j: usize, u_ref: &[Vec2], gamma: f64) -> f64 {
+    /// With `ControlParams::commit_tree`, uncertified edges are ordered by their weaker h
+    /// instead (-min(h_ab, h_ba) above the penalty): an uncertified edge is held, not
+    /// restored, so the tree takes the ones most likely true.
+    fn weight(e: &[LinkEval], i: usize, j: usize, u_ref: &[Vec2], p: &ControlParams) -> f64 {
+        let gamma = p.gamma;
         let certified = e[0].h >= 0.0 && e[1].h >= 0.0;
+        if p.commit_tree && !certified {
+            let h = e[0].h.min(e[1].h);
+            return UNCERTIFIED_PENALTY + if h.is_finite() { -h } else { 1e6 };
+        }
         let w = -(link_margin(&e[0], u_ref[i], u_ref[j], gamma)
             + link_margin(&e[1], u_ref[j], u_ref[i], gamma));
         let w = if w.is_finite() {
@@ -405,16 +447,20 @@ impl StepPlanner {
 
         let ta = Instant::now();
         self.edges.clear();
+        // With the committed tree, a measured edge is a candidate only while the team
+        // stands (or before there is a tree): every later tree edge was certified when it
+        // entered (see `ControlParams::commit_tree`).
+        let use_measured = !p.commit_tree || self.team_still || !self.prev_tree.iter().any(|&t| t);
         for (k, &(i, j)) in self.pairs.iter().enumerate() {
             let e = &self.ranked[2 * k..2 * k + 2];
             let certified = e[0].h >= 0.0 && e[1].h >= 0.0;
-            if !(measured[i * n + j] || certified || self.prev_tree[i * n + j]) {
+            if !((use_measured && measured[i * n + j]) || certified || self.prev_tree[i * n + j]) {
                 continue;
             }
             self.edges.push(Edge {
                 a: i,
                 b: j,
-                w: Self::weight(e, i, j, u_ref, p.gamma),
+                w: Self::weight(e, i, j, u_ref, p),
             });
         }
         let mut t_tree = ta.elapsed().as_secs_f64();
@@ -443,7 +489,7 @@ impl StepPlanner {
             for ed in self.edges.iter_mut() {
                 let k = self.pair_index[ed.a * n + ed.b];
                 if self.is_exact[k] {
-                    ed.w = Self::weight(&self.exact[2 * k..2 * k + 2], ed.a, ed.b, u_ref, p.gamma);
+                    ed.w = Self::weight(&self.exact[2 * k..2 * k + 2], ed.a, ed.b, u_ref, p);
                 }
             }
             t_tree += ta.elapsed().as_secs_f64();
@@ -493,10 +539,18 @@ impl StepPlanner {
         }
         let mut min_h = f64::INFINITY;
         report.tree_h.clear();
+        let freeze = p.hold_local && p.commit_tree && p.hold_task_while_uncertified;
         for e in &report.tree {
             let k = self.pair_index[e.a * n + e.b];
             let (eab, eba) = (&self.exact[2 * k], &self.exact[2 * k + 1]);
             debug_assert!(self.is_exact[k], "tree links are evaluated exactly");
+            if freeze && (eab.h < 0.0 || eba.h < 0.0) {
+                // Held by the local hold: its ends walk back through the pair's recorded
+                // configurations, or stand still (`crate::local_hold`).
+                min_h = min_h.min(eab.h).min(eba.h);
+                report.tree_h.push((eab.h, eba.h));
+                continue;
+            }
             self.rows
                 .push(connectivity_row(e.a, e.b, eab, p.link_gain(eab.h)));
             self.rows
@@ -524,6 +578,79 @@ impl StepPlanner {
         let mut rows_used = self.rows.len();
         let mut walking = false;
         report.contracting = false;
+        if freeze {
+            self.local_counts = self.local.plan(
+                x,
+                &report.tree,
+                &report.tree_h,
+                u_ref,
+                p.retrace_spacing,
+                p.retrace_spacing,
+                p.alpha,
+                p.retrace_gain,
+                &mut self.held,
+            );
+            // A walk that breaks a row among fixed robots (no free control can restore it)
+            // is slowed down; repeat until none does (each round halves or stops a walk).
+            for _ in 0..16 {
+                let mut stopped = false;
+                for r in &self.rows {
+                    let local = &self.local;
+                    if fixed_row_value(|i| local.fixed(i), r).is_some_and(|v| v < 0.0) {
+                        // Only a walk can be stopped; a row among robots standing still
+                        // cannot be helped.
+                        stopped |= self.local.slow_walk(r.i);
+                        if let Some(j) = r.j {
+                            stopped |= self.local.slow_walk(j);
+                        }
+                    }
+                }
+                if !stopped {
+                    break;
+                }
+            }
+            self.rows_orig.clear();
+            self.rows_orig.extend_from_slice(&self.rows);
+            let local = &self.local;
+            fix_rows(|i| local.fixed(i), &mut self.rows);
+            for (i, hd) in self.held.iter_mut().enumerate() {
+                if let Some(v) = local.fixed(i) {
+                    *hd = v;
+                }
+            }
+            let (mut outcome, mut slack) = solve(&self.held, &self.rows, p.alpha, &p.qp, u);
+            if !outcome.is_usable() && self.local.walking().iter().any(|&w| w) {
+                // The walks left the others no safe control: the walkers stand instead.
+                self.local.stop_walks();
+                self.rows.clear();
+                self.rows.extend_from_slice(&self.rows_orig);
+                let local = &self.local;
+                fix_rows(|i| local.fixed(i), &mut self.rows);
+                for (i, hd) in self.held.iter_mut().enumerate() {
+                    if let Some(v) = local.fixed(i) {
+                        *hd = v;
+                    }
+                }
+                (outcome, slack) = solve(&self.held, &self.rows, p.alpha, &p.qp, u);
+            }
+            let local = &self.local;
+            report.retracing = local.walking().iter().any(|&w| w);
+            report.trail_len = local.history().newest().map_or(0, |s| s as usize + 1);
+            for (i, ui) in u.iter_mut().enumerate() {
+                if !self.active[i] {
+                    *ui = Vec2::zeros();
+                } else if let Some(v) = self.local.fixed(i)
+                    && outcome.is_usable()
+                {
+                    // The QP's value is this up to its tolerance; the walk is exact.
+                    *ui = v;
+                }
+            }
+            self.finish(
+                report, outcome, slack, counts, min_h, t_links, t_tree, t2, p,
+            );
+            return;
+        }
         if p.retrace && p.hold_task_while_uncertified {
             let certified = !report.task_held && report.spanning;
             if certified || self.trail.is_empty() {
@@ -588,6 +715,25 @@ impl StepPlanner {
                 }
             }
         }
+        self.finish(
+            report, outcome, slack, counts, min_h, t_links, t_tree, t2, p,
+        );
+    }
+
+    /// The end of a step: the report's outcome, counts and timings, and the residual guard.
+    #[allow(clippy::too_many_arguments)]
+    fn finish(
+        &mut self,
+        report: &mut StepReport,
+        outcome: QpOutcome,
+        slack: f64,
+        counts: [usize; 3],
+        min_h: f64,
+        t_links: f64,
+        t_tree: f64,
+        t2: Instant,
+        p: &ControlParams,
+    ) {
         let t3 = Instant::now();
         report.outcome = Some(outcome);
         report.slack = slack;
@@ -744,6 +890,56 @@ pub fn contract(x: &[Vec2], k: f64, alpha: f64, u: &mut [Vec2]) {
     }
 }
 
+/// Fixes u = 0 for the `frozen` robots in every row (see [`fix_rows`]).
+pub fn freeze_rows(frozen: &[bool], rows: &mut [CbfRow]) {
+    fix_rows(
+        |i| {
+            if frozen.get(i).copied().unwrap_or(false) {
+                Some(Vec2::zeros())
+            } else {
+                None
+            }
+        },
+        rows,
+    );
+}
+
+/// The value a . u - c of a row whose robots all have fixed controls (`None` when one is
+/// free).
+pub fn fixed_row_value(fixed: impl Fn(usize) -> Option<Vec2>, r: &CbfRow) -> Option<f64> {
+    let vi = fixed(r.i)?;
+    let vj = match r.j {
+        Some(j) => fixed(j)?,
+        None => Vec2::zeros(),
+    };
+    Some(r.a_i.dot(&vi) + r.a_j.dot(&vj) - r.rhs)
+}
+
+/// Substitutes the fixed controls (`fixed(i)`: `Some(v)` fixes u_i = v) into every row:
+/// a_i . v moves to the right-hand side and a_i becomes zero, so a row between a fixed and
+/// a free robot constrains the free one alone (a collision row then keeps the free robot
+/// clear of the standing or walking one), and a row among fixed robots is a constant. A
+/// constant row that holds stays as it is (0 >= c, c <= 0); one that cannot (c > 0, e.g. two
+/// standing robots already inside R_s) is relaxed to 0 >= 0, because no control left in the
+/// QP can change it. Does not allocate.
+pub fn fix_rows(fixed: impl Fn(usize) -> Option<Vec2>, rows: &mut [CbfRow]) {
+    for r in rows.iter_mut() {
+        if let Some(v) = fixed(r.i) {
+            r.rhs -= r.a_i.dot(&v);
+            r.a_i = Vec2::zeros();
+        }
+        if let Some(j) = r.j
+            && let Some(v) = fixed(j)
+        {
+            r.rhs -= r.a_j.dot(&v);
+            r.a_j = Vec2::zeros();
+        }
+        if r.a_i == Vec2::zeros() && r.a_j == Vec2::zeros() && r.rhs > 0.0 {
+            r.rhs = 0.0;
+        }
+    }
+}
+
 fn can_bind(d: Vec2, r: f64, reach: f64) -> bool {
     let dn = d.norm();
     dn * dn - r * r < reach * dn
@@ -760,6 +956,7 @@ pub fn goal_seeking(x: Vec2, goal: Vec2, k: f64, alpha: f64) -> Vec2 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cbf::RowKind;
     use crate::link::DiscLinkModel;
 
     #[test]
@@ -1153,6 +1350,149 @@ mod tests {
             let hdot = -2.0 * d.dot(&(u[0] - u[1]));
             assert!((hdot + rg * h).abs() < 1e-5, "rg {rg}: hdot {hdot}");
         }
+    }
+
+    #[test]
+    fn frozen_robots_drop_out_of_every_row_and_the_rows_keep_their_value() {
+        // Property over random rows and frozen sets: for any u with the frozen robots at
+        // u = 0, every transformed row has the original row's value; rows among frozen robots
+        // only are constants, relaxed to 0 >= 0 when they cannot hold.
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let n = 6;
+        for _ in 0..200 {
+            let frozen: Vec<bool> = (0..n).map(|_| rng.random_bool(0.4)).collect();
+            let mut rows: Vec<CbfRow> = (0..20)
+                .map(|_| {
+                    let i = rng.random_range(0..n);
+                    let j = rng.random_range(0..n);
+                    let v = |r: &mut rand_chacha::ChaCha8Rng| {
+                        Vec2::new(r.random_range(-1.0..1.0), r.random_range(-1.0..1.0))
+                    };
+                    CbfRow {
+                        kind: RowKind::Connectivity,
+                        i,
+                        a_i: v(&mut rng),
+                        j: if rng.random_bool(0.8) && j != i {
+                            Some(j)
+                        } else {
+                            None
+                        },
+                        a_j: v(&mut rng),
+                        rhs: rng.random_range(-1.0..1.0),
+                    }
+                })
+                .map(|mut r| {
+                    if r.j.is_none() {
+                        r.a_j = Vec2::zeros();
+                    }
+                    r
+                })
+                .collect();
+            let before = rows.clone();
+            freeze_rows(&frozen, &mut rows);
+            let u: Vec<Vec2> = (0..n)
+                .map(|i| {
+                    if frozen[i] {
+                        Vec2::zeros()
+                    } else {
+                        Vec2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
+                    }
+                })
+                .collect();
+            for (b, a) in before.iter().zip(&rows) {
+                let all_frozen = frozen[b.i] && b.j.is_none_or(|j| frozen[j]);
+                if all_frozen && b.rhs > 0.0 {
+                    assert_eq!(a.slack(&u), 0.0);
+                } else {
+                    assert!((a.slack(&u) - b.slack(&u)).abs() < 1e-12);
+                }
+                if frozen[b.i] {
+                    assert_eq!(a.a_i, Vec2::zeros());
+                }
+                if let Some(j) = b.j
+                    && frozen[j]
+                {
+                    assert_eq!(a.a_j, Vec2::zeros());
+                }
+            }
+        }
+    }
+
+    /// Chain 0 - 1 - 2 on a disc model: 0-1 at 0.5 m, 1-2 at 0.3 m, both certified on a
+    /// 1 m disc; 0-2 (0.58 m) is measured. The task pulls robot 0 and
+    /// robot 1 apart (0 to the left, 1 to the right) and robot 2 along y. After 20 steps the
+    /// disc shrinks to 0.55 m for the exact evaluation: 0-1 loses its certificate.
+    /// Committed tree and local hold: 0-2 never enters the tree (it is only measured), the
+    /// ends of 0-1 walk back or stand (never along the task), and robot 2, whose only tree
+    /// link 1-2 stays certified under its rows, keeps moving.
+    #[test]
+    fn a_committed_tree_holds_only_the_uncertified_pair_and_takes_no_measured_edge() {
+        let n = 3;
+        let p = ControlParams {
+            hold_task_while_uncertified: true,
+            hold_local: true,
+            commit_tree: true,
+            fallback_range: 0.0,
+            candidate_range: 0.0,
+            ..ControlParams::default()
+        };
+        let mut planner = StepPlanner::new(n);
+        planner.reserve_trail(512);
+        let mut x = vec![
+            Vec2::new(0.0, 0.0),
+            Vec2::new(0.5, 0.0),
+            Vec2::new(0.5, 0.3),
+        ];
+        let u_ref = vec![
+            Vec2::new(-0.05, 0.0),
+            Vec2::new(0.05, 0.0),
+            Vec2::new(0.0, 0.05),
+        ];
+        let mut measured = vec![false; n * n];
+        for (a, b) in [(0, 1), (1, 2), (0, 2)] {
+            measured[a * n + b] = true;
+            measured[b * n + a] = true;
+        }
+        let (mut u, mut rep) = (vec![Vec2::zeros(); n], StepReport::default());
+        let dt = 0.05;
+        let mut spread = vec![];
+        let mut held = 0;
+        for step in 0..80 {
+            let range = if step < 20 { 1.0 } else { 0.55 };
+            let mut model = DiscLinkModel { range };
+            planner.step(&mut model, &x, &u_ref, &measured, &[], &p, &mut u, &mut rep);
+            assert!(
+                !rep.tree
+                    .iter()
+                    .any(|e| (e.a, e.b) == (0, 2) || (e.a, e.b) == (2, 0)),
+                "step {step}: a measured, uncertified edge entered the committed tree"
+            );
+            let d01 = (x[0] - x[1]).norm();
+            spread.push(d01);
+            if step >= 20 && rep.task_held {
+                // The held pair never follows the task apart.
+                assert!(u[0].x >= -1e-9 && u[1].x <= 1e-9, "step {step}: {u:?}");
+                let lh = planner.local_hold();
+                assert!(lh.frozen()[0] == lh.frozen()[1]);
+                assert!(!lh.frozen()[2]);
+                held += 1;
+            } else if step < 20 {
+                assert!(!rep.task_held);
+            } else {
+                // Certified again: the task resumes under the link's row, which keeps the
+                // pair inside the smaller disc (up to the sampled-data overshoot).
+                assert!(d01 <= 0.55 + 0.01, "step {step}: {d01}");
+            }
+            for (xi, ui) in x.iter_mut().zip(&u) {
+                *xi += dt * ui;
+            }
+        }
+        // Robot 2 kept its task all along (it moved up at its task's speed); the pair was
+        // held, then came back inside the smaller disc.
+        assert!(held > 0);
+        assert!(x[2].y > 0.3 + 0.9 * 80.0 * dt * 0.05, "{:?}", x[2]);
+        assert!(spread[79] <= 0.56, "{}", spread[79]);
     }
 
     #[test]

@@ -46,8 +46,19 @@ pub struct ControlParams {
     /// below stops the task. 0: zeroed as soon as a tree link is uncertified.
     pub hold_band: f64,
     /// With the hold on, hold only the robots at either end of an uncertified tree link
-    /// instead of the whole team.
+    /// instead of the whole team. With `commit_tree` as well (`dcm_core::local_hold`), the
+    /// ends of an uncertified tree link walk back through the pair's own recorded
+    /// configurations until it is certified again, or stand still where it entered the
+    /// tree; their controls are fixed in the QP (no neighbour's row drags them), the held
+    /// link gets no row, and the others keep their task under the rows. The team's retrace
+    /// is not used then.
     pub hold_local: bool,
+    /// The tree changes only through certified edges: the candidate graph is the certified
+    /// edges and the previous tree's (the measured edges only while the whole team stands,
+    /// `dcm_core::step::StepPlanner::set_team_still`). Every tree edge is then either
+    /// certified now, or was in the tree since it last was and, with `hold_local`, its ends
+    /// have stood still since.
+    pub commit_tree: bool,
     /// Most directed links ranked per step when the ranking is an approximation
     /// (`dcm_core::link::LinkModel::ranking_is_exact` false), besides the pairs that have no ranking yet
     /// (new candidates: typically a few per step, every pair on the first step). The other
@@ -116,6 +127,7 @@ impl Default for ControlParams {
             hold_task_while_uncertified: false,
             hold_band: 0.0,
             hold_local: false,
+            commit_tree: false,
             ranking_budget: 128,
             retrace: false,
             start_contract_gain: 0.0,

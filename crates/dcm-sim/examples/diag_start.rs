@@ -1,7 +1,6 @@
 //! Re-runs sweep trials (team size, trial indices...) with DCM and prints, every 40 steps,
 //! the tree's weakest directed link: its h and its smooth-truth margin R - eps, and the
 //! weakest true margin of the start's best spanning tree (the maximin tree under the truth).
-use dcm_world::RssiField;
 use dcm_world::scenario::Scenario;
 fn main() -> anyhow::Result<()> {
     let a: Vec<usize> = std::env::args()
@@ -32,7 +31,12 @@ fn main() -> anyhow::Result<()> {
         let s = Scenario::load(std::path::Path::new(
             &std::env::var("DCM_SCEN").unwrap_or("config/paper-5.toml".into()),
         ))?;
+        let mut s = s;
+        if std::env::var("DCM_NEAREST").is_ok() {
+            s.truth = dcm_world::TruthKind::Nearest;
+        }
         let s = dcm_sim::sweep::sweep_team(&env, &s, n, t)?;
+        let truth = dcm_sim::run::truth_of(&env, &s);
         let eps = s.data.eps;
         let x0: Vec<dcm_core::Vec2> = s
             .robots
@@ -43,8 +47,7 @@ fn main() -> anyhow::Result<()> {
         let mut e = vec![];
         for i in 0..n {
             for j in i + 1..n {
-                let m =
-                    (env.smooth.rssi(x0[i], x0[j]) - eps).min(env.smooth.rssi(x0[j], x0[i]) - eps);
+                let m = (truth.rssi(x0[i], x0[j]) - eps).min(truth.rssi(x0[j], x0[i]) - eps);
                 e.push((m, i, j));
             }
         }
@@ -77,12 +80,41 @@ fn main() -> anyhow::Result<()> {
         {
             let mut worst = (f64::INFINITY, 0.0, 0, 0);
             for (e, (hab, hba)) in rec.report.tree.iter().zip(&rec.report.tree_h) {
-                let tab = env.smooth.rssi(rec.x[e.a], rec.x[e.b]) - eps;
-                let tba = env.smooth.rssi(rec.x[e.b], rec.x[e.a]) - eps;
+                let tab = truth.rssi(rec.x[e.a], rec.x[e.b]) - eps;
+                let tba = truth.rssi(rec.x[e.b], rec.x[e.a]) - eps;
                 let (h, tr) = if hab < hba { (*hab, tab) } else { (*hba, tba) };
                 if h < worst.0 {
                     worst = (h, tr, e.a, e.b);
                 }
+            }
+            let mut weak = String::new();
+            for (e, (hab, hba)) in rec.report.tree.iter().zip(&rec.report.tree_h) {
+                let tab = truth.rssi(rec.x[e.a], rec.x[e.b]) - eps;
+                let tba = truth.rssi(rec.x[e.b], rec.x[e.a]) - eps;
+                if hab.min(*hba) < 0.0 || tab.min(tba) < 0.3 {
+                    weak.push_str(&format!(
+                        " [{}-{} h {:.2} t {:.2} u {:.3} {:.3} d {:.3}]",
+                        e.a,
+                        e.b,
+                        hab.min(*hba),
+                        tab.min(tba),
+                        rec.u[e.a].norm(),
+                        rec.u[e.b].norm(),
+                        (rec.x[e.a] - rec.x[e.b]).norm()
+                    ));
+                }
+            }
+            if std::env::var("DCM_WEAK").is_ok() {
+                println!(
+                    "  step {:3} l2 {:.2}{weak}",
+                    rec.step,
+                    if std::env::var("DCM_NEAREST").is_ok() {
+                        rec.lambda2_nearest
+                    } else {
+                        rec.lambda2_smooth
+                    }
+                );
+                continue;
             }
             println!(
                 "  step {:3} held {} retr {} min h {:6.2} (truth {:5.2}) on {}-{} gp {} l2 {:.2} tree margin {:.2} |u| {:.3} false-cert {}",

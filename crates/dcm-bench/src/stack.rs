@@ -44,7 +44,7 @@ pub fn scenario_toml(s: &Scenario, name: &str, robots: &[RobotSpec]) -> String {
     t.push_str(&format!(
         "[control]\ngamma = {:?}\nalpha = {:?}\nr_s = {:?}\nr_obs = {:?}\nfallback_range = {:?}\n\
          candidate_range = {:?}\ntree_rounds = {}\nrestore_gamma = {:?}\n\
-         hold_task_while_uncertified = {}\nhold_band = {:?}\nhold_local = {}\ncommit_tree = {}\n\
+         hold_task_while_uncertified = {}\nhold_band = {:?}\nhold_local = {}\ncommit_tree = {}\ncut_backup = {}\n\
          ranking_budget = {}\nretrace = {}\nstart_contract_gain = {:?}\n\
          retrace_hold_start = {}\nretrace_spacing = {:?}\nretrace_capacity = {}\n\
          retrace_gain = {:?}\n\n",
@@ -60,6 +60,7 @@ pub fn scenario_toml(s: &Scenario, name: &str, robots: &[RobotSpec]) -> String {
         c.hold_band,
         c.hold_local,
         c.commit_tree,
+        c.cut_backup,
         c.ranking_budget,
         c.retrace,
         c.start_contract_gain,

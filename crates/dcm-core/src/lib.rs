@@ -21,6 +21,7 @@
 #![warn(missing_docs)]
 
 pub mod cbf;
+pub mod cut_backup;
 pub mod data;
 pub mod fit;
 pub mod gp;

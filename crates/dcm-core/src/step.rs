@@ -8,6 +8,7 @@
 
 use crate::Vec2;
 use crate::cbf::{CbfRow, collision_row, connectivity_row, link_margin, obstacle_row};
+use crate::cut_backup::CutCover;
 use crate::graph::{Edge, UnionFind, minimum_spanning_tree};
 use crate::link::{LinkEval, LinkModel, LinkQuery};
 use crate::local_hold::{LocalHold, LocalHoldCounts};
@@ -137,6 +138,9 @@ pub struct StepPlanner {
     local: LocalHold,
     /// The rows before the local hold fixed its robots' controls (a second solve).
     rows_orig: Vec<CbfRow>,
+    /// Backups across the tree's cuts (`ControlParams::cut_backup`).
+    cut: CutCover,
+    backups: Vec<Edge>,
     /// What the local hold decided in the last step.
     local_counts: LocalHoldCounts,
 }
@@ -179,6 +183,8 @@ impl StepPlanner {
             team_still: false,
             local: LocalHold::new(n, 1),
             rows_orig: Vec::with_capacity(4 * m + 64 * n),
+            cut: CutCover::new(n),
+            backups: Vec::with_capacity(n),
             local_counts: LocalHoldCounts::default(),
         }
     }
@@ -498,6 +504,24 @@ impl StepPlanner {
         for e in &report.tree {
             self.prev_tree[e.a * n + e.b] = true;
         }
+        let freeze = p.hold_local && p.commit_tree && p.hold_task_while_uncertified;
+        self.backups.clear();
+        if freeze && p.cut_backup {
+            // Certified non-tree candidates, best first (the tree's sorted edge list).
+            let prev = &self.prev_tree;
+            let cands = self
+                .edges
+                .iter()
+                .filter(|e| e.w < 0.5 * UNCERTIFIED_PENALTY && !prev[e.a * n + e.b])
+                .copied();
+            let mut backups = std::mem::take(&mut self.backups);
+            self.cut.cover(&report.tree, cands, &mut backups);
+            let tb = Instant::now();
+            self.verify_tree(model, x, &backups, p.residual_window > 0.0);
+            report.exact_links += 2 * self.pending.len();
+            t_links += tb.elapsed().as_secs_f64();
+            self.backups = backups;
+        }
 
         let t2 = Instant::now();
         self.rows.clear();
@@ -539,7 +563,17 @@ impl StepPlanner {
         }
         let mut min_h = f64::INFINITY;
         report.tree_h.clear();
-        let freeze = p.hold_local && p.commit_tree && p.hold_task_while_uncertified;
+        for e in &self.backups {
+            // A backup keeps its certificate (h >= 0 both ways, exactly); one the exact
+            // evaluation does not certify gets no row.
+            let k = self.pair_index[e.a * n + e.b];
+            let (eab, eba) = (&self.exact[2 * k], &self.exact[2 * k + 1]);
+            if eab.h >= 0.0 && eba.h >= 0.0 {
+                self.rows.push(connectivity_row(e.a, e.b, eab, p.gamma));
+                self.rows.push(connectivity_row(e.b, e.a, eba, p.gamma));
+                counts[2] += 2;
+            }
+        }
         for e in &report.tree {
             let k = self.pair_index[e.a * n + e.b];
             let (eab, eba) = (&self.exact[2 * k], &self.exact[2 * k + 1]);
@@ -1493,6 +1527,74 @@ mod tests {
         assert!(held > 0);
         assert!(x[2].y > 0.3 + 0.9 * 80.0 * dt * 0.05, "{:?}", x[2]);
         assert!(spread[79] <= 0.56, "{}", spread[79]);
+    }
+
+    /// Triangle 0-1-2 on a 1 m disc, every pair certified: the tree takes two edges, and
+    /// with `cut_backup` the third (the only non-tree edge, across both tree cuts) gets its
+    /// rows too, evaluated exactly; a task that would stretch that pair beyond the disc is
+    /// stopped by its row, not only the tree's.
+    #[test]
+    fn a_backup_link_across_the_cut_keeps_its_rows() {
+        let n = 3;
+        let x = [
+            Vec2::new(0.0, 0.0),
+            Vec2::new(0.6, 0.0),
+            Vec2::new(0.3, 0.5),
+        ];
+        let u_ref = [Vec2::new(-0.2, 0.0), Vec2::new(0.2, 0.0), Vec2::zeros()];
+        let measured = vec![false; n * n];
+        let base = ControlParams {
+            hold_task_while_uncertified: true,
+            hold_local: true,
+            commit_tree: true,
+            fallback_range: 0.0,
+            candidate_range: 2.0,
+            ..ControlParams::default()
+        };
+        let mut rows_of = |p: &ControlParams| {
+            let mut planner = StepPlanner::new(n);
+            planner.reserve_trail(16);
+            let (mut u, mut rep) = ([Vec2::zeros(); 3], StepReport::default());
+            planner.step(
+                &mut DiscLinkModel { range: 0.7 },
+                &x,
+                &u_ref,
+                &measured,
+                &[],
+                p,
+                &mut u,
+                &mut rep,
+            );
+            let pairs: Vec<(usize, usize)> = planner
+                .rows()
+                .iter()
+                .filter(|r| r.kind == RowKind::Connectivity)
+                .map(|r| (r.i.min(r.j.unwrap_or(r.i)), r.i.max(r.j.unwrap_or(r.i))))
+                .collect();
+            (rep, pairs, u)
+        };
+        let (rep, pairs, u_plain) = rows_of(&base);
+        assert_eq!(rep.tree.len(), 2);
+        assert_eq!(pairs.len(), 4, "{pairs:?}");
+        let missing = [(0, 1), (0, 2), (1, 2)]
+            .into_iter()
+            .find(|p| !rep.tree.iter().any(|e| (e.a, e.b) == *p))
+            .unwrap_or((0, 0));
+        let (_, pairs, u) = rows_of(&ControlParams {
+            cut_backup: true,
+            ..base
+        });
+        assert_eq!(pairs.len(), 6, "{pairs:?}");
+        assert_eq!(pairs.iter().filter(|p| **p == missing).count(), 2);
+        // The backup's row holds at the solution: its pair's disc barrier does not fall
+        // faster than gamma h allows.
+        let d = x[missing.0] - x[missing.1];
+        let du = u[missing.0] - u[missing.1];
+        let h = 0.49 - d.norm_squared();
+        assert!(-2.0 * d.dot(&du) + h >= -1e-6, "{u:?}");
+        // Without the backup's rows the task pulls that pair apart faster.
+        let du0 = u_plain[missing.0] - u_plain[missing.1];
+        assert!(-2.0 * d.dot(&du0) <= -2.0 * d.dot(&du) + 1e-9);
     }
 
     #[test]

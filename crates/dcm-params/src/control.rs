@@ -59,6 +59,10 @@ pub struct ControlParams {
     /// certified now, or was in the tree since it last was and, with `hold_local`, its ends
     /// have stood still since.
     pub commit_tree: bool,
+    /// With the local hold (`hold_local` and `commit_tree`): besides the tree, keep the CBF
+    /// rows of one certified non-tree link across every cut of the tree where one exists
+    /// (`dcm_core::cut_backup`), so one tree link that is false does not split the team.
+    pub cut_backup: bool,
     /// Most directed links ranked per step when the ranking is an approximation
     /// (`dcm_core::link::LinkModel::ranking_is_exact` false), besides the pairs that have no ranking yet
     /// (new candidates: typically a few per step, every pair on the first step). The other
@@ -128,6 +132,7 @@ impl Default for ControlParams {
             hold_band: 0.0,
             hold_local: false,
             commit_tree: false,
+            cut_backup: false,
             ranking_budget: 128,
             retrace: false,
             start_contract_gain: 0.0,

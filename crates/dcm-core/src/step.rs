@@ -1551,7 +1551,7 @@ mod tests {
             candidate_range: 2.0,
             ..ControlParams::default()
         };
-        let mut rows_of = |p: &ControlParams| {
+        let rows_of = |p: &ControlParams| {
             let mut planner = StepPlanner::new(n);
             planner.reserve_trail(16);
             let (mut u, mut rep) = ([Vec2::zeros(); 3], StepReport::default());

@@ -368,6 +368,18 @@ mod tests {
         Edge { a, b, w: 0.0 }
     }
 
+    /// `plan` with a 1 cm spacing and reach, 0.2 m/s and gain 20 / s.
+    fn plan(
+        lh: &mut LocalHold,
+        x: &[Vec2],
+        tree: &[Edge],
+        tree_h: &[(f64, f64)],
+        u_ref: &[Vec2],
+        nominal: &mut [Vec2],
+    ) -> LocalHoldCounts {
+        lh.plan(x, tree, tree_h, u_ref, 0.01, 0.01, 0.2, 20.0, nominal)
+    }
+
     #[test]
     fn history_keeps_the_newest_configurations_by_sequence_number() {
         let mut h = History::new(1, 4);
@@ -399,6 +411,7 @@ mod tests {
     fn an_uncertified_pair_walks_back_its_own_path_and_stands_at_its_entry() {
         let n = 3;
         let (spacing, dt, speed) = (0.01, 0.05, 0.2);
+        let certified = [(1.0, 1.0), (1.0, 1.0)];
         let mut lh = LocalHold::new(n, 256);
         let tree = [edge(0, 1), edge(1, 2)];
         let mut x = vec![
@@ -414,17 +427,7 @@ mod tests {
         let mut nominal = vec![Vec2::zeros(); n];
         let mut path = vec![];
         for _ in 0..30 {
-            let c = lh.plan(
-                &x,
-                &tree,
-                &[(1.0, 1.0), (1.0, 1.0)],
-                &u_ref,
-                spacing,
-                spacing,
-                speed,
-                1.0 / dt,
-                &mut nominal,
-            );
+            let c = plan(&mut lh, &x, &tree, &certified, &u_ref, &mut nominal);
             assert_eq!(c, LocalHoldCounts::default());
             assert_eq!(nominal, u_ref);
             path.push((x[0], x[1]));
@@ -437,17 +440,7 @@ mod tests {
         let mut visited = vec![false; path.len()];
         let mut steps = 0;
         loop {
-            let c = lh.plan(
-                &x,
-                &tree,
-                &held,
-                &u_ref,
-                spacing,
-                spacing,
-                speed,
-                1.0 / dt,
-                &mut nominal,
-            );
+            let c = plan(&mut lh, &x, &tree, &held, &u_ref, &mut nominal);
             assert_eq!(c.held_edges, 1);
             assert_eq!(nominal[2], u_ref[2], "robot 2 keeps its task");
             if c.frozen == 2 {
@@ -477,17 +470,7 @@ mod tests {
         assert!((x[0] - path[0].0).norm() <= spacing && (x[1] - path[0].1).norm() <= spacing);
         assert!(steps > 10, "{steps}");
         // Certified again: the task resumes and the memory is cleared.
-        let c = lh.plan(
-            &x,
-            &tree,
-            &[(1.0, 1.0), (1.0, 1.0)],
-            &u_ref,
-            spacing,
-            spacing,
-            speed,
-            1.0 / dt,
-            &mut nominal,
-        );
+        let c = plan(&mut lh, &x, &tree, &certified, &u_ref, &mut nominal);
         assert_eq!(c, LocalHoldCounts::default());
         assert_eq!(nominal, u_ref);
     }
@@ -505,17 +488,8 @@ mod tests {
         ];
         let u_ref = vec![Vec2::new(0.1, 0.0); n];
         let mut nominal = vec![Vec2::zeros(); n];
-        let c = lh.plan(
-            &x,
-            &tree,
-            &[(-1.0, 1.0), (1.0, -0.2), (1.0, 1.0)],
-            &u_ref,
-            0.01,
-            0.01,
-            0.2,
-            20.0,
-            &mut nominal,
-        );
+        let held = [(-1.0, 1.0), (1.0, -0.2), (1.0, 1.0)];
+        let c = plan(&mut lh, &x, &tree, &held, &u_ref, &mut nominal);
         assert_eq!(c.held_edges, 2);
         assert_eq!(lh.frozen(), &[true, true, true, false]);
         assert_eq!(c.frozen, 3);

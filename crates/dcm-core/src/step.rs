@@ -645,26 +645,14 @@ impl StepPlanner {
             }
             self.rows_orig.clear();
             self.rows_orig.extend_from_slice(&self.rows);
-            let local = &self.local;
-            fix_rows(|i| local.fixed(i), &mut self.rows);
-            for (i, hd) in self.held.iter_mut().enumerate() {
-                if let Some(v) = local.fixed(i) {
-                    *hd = v;
-                }
-            }
+            self.fix_local();
             let (mut outcome, mut slack) = solve(&self.held, &self.rows, p.alpha, &p.qp, u);
             if !outcome.is_usable() && self.local.walking().iter().any(|&w| w) {
                 // The walks left the others no safe control: the walkers stand instead.
                 self.local.stop_walks();
                 self.rows.clear();
                 self.rows.extend_from_slice(&self.rows_orig);
-                let local = &self.local;
-                fix_rows(|i| local.fixed(i), &mut self.rows);
-                for (i, hd) in self.held.iter_mut().enumerate() {
-                    if let Some(v) = local.fixed(i) {
-                        *hd = v;
-                    }
-                }
+                self.fix_local();
                 (outcome, slack) = solve(&self.held, &self.rows, p.alpha, &p.qp, u);
             }
             let local = &self.local;
@@ -752,6 +740,17 @@ impl StepPlanner {
         self.finish(
             report, outcome, slack, counts, min_h, t_links, t_tree, t2, p,
         );
+    }
+
+    /// Fixes the local hold's robots' controls in the rows and the nominal controls.
+    fn fix_local(&mut self) {
+        let local = &self.local;
+        fix_rows(|i| local.fixed(i), &mut self.rows);
+        for (i, hd) in self.held.iter_mut().enumerate() {
+            if let Some(v) = local.fixed(i) {
+                *hd = v;
+            }
+        }
     }
 
     /// The end of a step: the report's outcome, counts and timings, and the residual guard.

@@ -21,6 +21,7 @@
 #![warn(missing_docs)]
 
 pub mod cbf;
+pub mod cut_backup;
 pub mod data;
 pub mod fit;
 pub mod gp;
@@ -28,6 +29,7 @@ pub mod gp_dense;
 pub mod gp_view;
 pub mod graph;
 pub mod link;
+pub mod local_hold;
 pub mod policy;
 pub mod prior;
 pub mod qp;

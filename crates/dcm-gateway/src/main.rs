@@ -182,23 +182,11 @@ fn serve(site: &std::path::Path, listen: &[String], connect: &[String], hz: f64)
             if let Some(s) = states.get()
                 && let Ok(robots) = s.as_slice()
             {
-                let msg = dcm_record::topics::States {
-                    t_ns: s.header().stamp_ns,
-                    seq: s.header().seq,
-                    robots: robots
-                        .iter()
-                        .map(|r| dcm_record::topics::State {
-                            id: r.id,
-                            flags: r.flags,
-                            x: r.x,
-                            y: r.y,
-                            theta: r.theta,
-                            v: r.v,
-                            w: r.w,
-                            stamp_ns: r.stamp_ns,
-                        })
-                        .collect(),
-                };
+                let msg = dcm_record::topics::States::from_robots(
+                    s.header().stamp_ns,
+                    s.header().seq,
+                    robots,
+                );
                 if let Ok(b) = serde_json::to_vec(&msg) {
                     let _ = telemetry_pub.put(b).wait();
                 }

@@ -16,8 +16,8 @@ use dcm_msgs::{
 use dcm_record::foxglove::messages::log::Level;
 use dcm_record::scene::{self, RobotPose};
 use dcm_record::topics::{
-    self, Command, Commands, Reading, Readings, Setup, State, States, Status, Tasks, Tree,
-    TreeEdge, finite,
+    self, Command, Commands, Reading, Readings, Setup, States, Status, Tasks, Tree, TreeEdge,
+    finite,
 };
 use dcm_record::{RecordOptions, Recorder, snapshot};
 
@@ -224,23 +224,7 @@ impl Monitor {
                 poses.push(p);
             }
         }
-        let msg = States {
-            t_ns: m.header().stamp_ns,
-            seq: m.header().seq,
-            robots: robots
-                .iter()
-                .map(|r| State {
-                    id: r.id,
-                    flags: r.flags,
-                    x: r.x,
-                    y: r.y,
-                    theta: r.theta,
-                    v: r.v,
-                    w: r.w,
-                    stamp_ns: r.stamp_ns,
-                })
-                .collect(),
-        };
+        let msg = States::from_robots(m.header().stamp_ns, m.header().seq, robots);
         let r = self.rec.json(topics::STATES, t, &msg);
         self.wrote(r);
         let r = self.rec.tf(t, &scene::frame_transforms(t, &poses));

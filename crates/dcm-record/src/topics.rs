@@ -226,6 +226,48 @@ pub struct State {
     pub stamp_ns: u64,
 }
 
+impl From<&dcm_msgs::RobotState> for State {
+    fn from(r: &dcm_msgs::RobotState) -> Self {
+        Self {
+            id: r.id,
+            flags: r.flags,
+            x: r.x,
+            y: r.y,
+            theta: r.theta,
+            v: r.v,
+            w: r.w,
+            stamp_ns: r.stamp_ns,
+        }
+    }
+}
+
+impl From<&State> for dcm_msgs::RobotState {
+    fn from(r: &State) -> Self {
+        Self {
+            id: r.id,
+            flags: r.flags,
+            _reserved: 0,
+            x: r.x,
+            y: r.y,
+            theta: r.theta,
+            v: r.v,
+            w: r.w,
+            stamp_ns: r.stamp_ns,
+        }
+    }
+}
+
+impl States {
+    /// The record of one `RobotStates` message: its stamp, seq and robots.
+    pub fn from_robots(t_ns: u64, seq: u64, robots: &[dcm_msgs::RobotState]) -> Self {
+        Self {
+            t_ns,
+            seq,
+            robots: robots.iter().map(State::from).collect(),
+        }
+    }
+}
+
 /// The bridge's robot states.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct States {

@@ -203,12 +203,22 @@ impl Recorder {
         t_ns: u64,
         msg: &T,
     ) -> Result<(), RecordError> {
+        self.encoded(topic, t_ns, |buf| {
+            msg.encode(buf)
+                .map_err(|e| RecordError::Encode(e.to_string()))
+        })
+    }
+
+    /// Encodes into the reused buffer with `encode`, then logs it on `topic`.
+    fn encoded(
+        &mut self,
+        topic: &'static str,
+        t_ns: u64,
+        encode: impl FnOnce(&mut Vec<u8>) -> Result<(), RecordError>,
+    ) -> Result<(), RecordError> {
         let mut buf = std::mem::take(&mut self.buf);
         buf.clear();
-        let r = msg
-            .encode(&mut buf)
-            .map_err(|e| RecordError::Encode(e.to_string()))
-            .and_then(|()| self.raw(topic, t_ns, &buf));
+        let r = encode(&mut buf).and_then(|()| self.raw(topic, t_ns, &buf));
         self.buf = buf;
         r
     }
@@ -254,13 +264,9 @@ impl Recorder {
         t_ns: u64,
         msg: &T,
     ) -> Result<(), RecordError> {
-        let mut buf = std::mem::take(&mut self.buf);
-        buf.clear();
-        let r = serde_json::to_writer(&mut buf, msg)
-            .map_err(|e| RecordError::Encode(e.to_string()))
-            .and_then(|()| self.raw(topic, t_ns, &buf));
-        self.buf = buf;
-        r
+        self.encoded(topic, t_ns, |buf| {
+            serde_json::to_writer(buf, msg).map_err(|e| RecordError::Encode(e.to_string()))
+        })
     }
 
     /// Messages logged per topic so far.

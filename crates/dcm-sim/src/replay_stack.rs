@@ -79,20 +79,7 @@ fn samples(r: &Readings) -> Vec<RssiSample> {
 }
 
 fn states(s: &States) -> Vec<RobotState> {
-    s.robots
-        .iter()
-        .map(|r| RobotState {
-            id: r.id,
-            flags: r.flags,
-            _reserved: 0,
-            x: r.x,
-            y: r.y,
-            theta: r.theta,
-            v: r.v,
-            w: r.w,
-            stamp_ns: r.stamp_ns,
-        })
-        .collect()
+    s.robots.iter().map(RobotState::from).collect()
 }
 
 fn mode_name(m: CommandMode) -> &'static str {

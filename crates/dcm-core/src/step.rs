@@ -11,7 +11,7 @@ use crate::cbf::{CbfRow, collision_row, connectivity_row, link_margin, obstacle_
 use crate::cut_backup::CutCover;
 use crate::graph::{Edge, UnionFind, minimum_spanning_tree};
 use crate::link::{LinkEval, LinkModel, LinkQuery};
-use crate::local_hold::{LocalHold, LocalHoldCounts};
+use crate::local_hold::LocalHold;
 use crate::qp::{QpOutcome, solve};
 use crate::trail::Trail;
 use std::time::Instant;
@@ -141,8 +141,6 @@ pub struct StepPlanner {
     /// Backups across the tree's cuts (`ControlParams::cut_backup`).
     cut: CutCover,
     backups: Vec<Edge>,
-    /// What the local hold decided in the last step.
-    local_counts: LocalHoldCounts,
 }
 
 impl StepPlanner {
@@ -185,7 +183,6 @@ impl StepPlanner {
             rows_orig: Vec::with_capacity(4 * m + 64 * n),
             cut: CutCover::new(n),
             backups: Vec::with_capacity(n),
-            local_counts: LocalHoldCounts::default(),
         }
     }
 
@@ -201,11 +198,6 @@ impl StepPlanner {
     /// stood still and which walked back in the last step.
     pub fn local_hold(&self) -> &LocalHold {
         &self.local
-    }
-
-    /// What the local hold decided in the last step.
-    pub fn local_counts(&self) -> LocalHoldCounts {
-        self.local_counts
     }
 
     /// This step's readings (`readings[i * n + j]`: R of i -> j in dB, NaN when there is
@@ -613,7 +605,7 @@ impl StepPlanner {
         let mut walking = false;
         report.contracting = false;
         if freeze {
-            self.local_counts = self.local.plan(
+            self.local.plan(
                 x,
                 &report.tree,
                 &report.tree_h,
@@ -921,20 +913,6 @@ pub fn contract(x: &[Vec2], k: f64, alpha: f64, u: &mut [Vec2]) {
         let s = alpha / fastest;
         u.iter_mut().for_each(|ui| *ui *= s);
     }
-}
-
-/// Fixes u = 0 for the `frozen` robots in every row (see [`fix_rows`]).
-pub fn freeze_rows(frozen: &[bool], rows: &mut [CbfRow]) {
-    fix_rows(
-        |i| {
-            if frozen.get(i).copied().unwrap_or(false) {
-                Some(Vec2::zeros())
-            } else {
-                None
-            }
-        },
-        rows,
-    );
 }
 
 /// The value a . u - c of a row whose robots all have fixed controls (`None` when one is
@@ -1423,7 +1401,10 @@ mod tests {
                 })
                 .collect();
             let before = rows.clone();
-            freeze_rows(&frozen, &mut rows);
+            fix_rows(
+                |i| frozen.get(i).and_then(|&f| f.then(Vec2::zeros)),
+                &mut rows,
+            );
             let u: Vec<Vec2> = (0..n)
                 .map(|i| {
                     if frozen[i] {

@@ -79,6 +79,24 @@ pub fn key_path(dir: &Path, id: u16) -> PathBuf {
     dir.join(format!("robot-{id}.key"))
 }
 
+/// The operator's key file in `dir`: `<dir>/operator.key` (signs task requests over Zenoh,
+/// `dcm-gateway remote --operator-key`).
+pub fn operator_key_path(dir: &Path) -> PathBuf {
+    dir.join("operator.key")
+}
+
+/// Writes a fresh operator key (mode 0600) to `path`, creating its folder (mode 0700 when
+/// new); refuses to replace an existing key unless `overwrite`.
+pub fn provision_operator(path: &Path, overwrite: bool) -> Result<(), KeyError> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty())
+        && !dir.exists()
+    {
+        fs::create_dir_all(dir).map_err(io(dir))?;
+        fs::set_permissions(dir, fs::Permissions::from_mode(0o700)).map_err(io(dir))?;
+    }
+    write_key(path, &generate()?, overwrite)
+}
+
 /// 32 fresh key bytes from the operating system's RNG (`getrandom`).
 pub fn generate() -> Result<[u8; KEY_LEN], KeyError> {
     let mut key = [0u8; KEY_LEN];
@@ -294,6 +312,27 @@ mod tests {
             Err(KeyError::Exists { .. })
         ));
         assert_eq!(load_dir(&d, &[0, 1, 2, 3]).unwrap().len(), 4);
+        fs::remove_dir_all(d.parent().unwrap()).unwrap();
+    }
+
+    #[test]
+    fn the_operator_key_is_private_and_kept() {
+        let d = tmp("operator").join("keys");
+        let p = operator_key_path(&d);
+        provision_operator(&p, false).unwrap();
+        assert_eq!(
+            fs::metadata(&p).unwrap().permissions().mode() & 0o777,
+            0o600
+        );
+        let k = load_key_bytes(&p).unwrap();
+        assert_ne!(k, [0u8; KEY_LEN]);
+        assert!(matches!(
+            provision_operator(&p, false),
+            Err(KeyError::Exists { .. })
+        ));
+        assert_eq!(load_key_bytes(&p).unwrap(), k);
+        provision_operator(&p, true).unwrap();
+        assert_ne!(load_key_bytes(&p).unwrap(), k);
         fs::remove_dir_all(d.parent().unwrap()).unwrap();
     }
 

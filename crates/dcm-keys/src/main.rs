@@ -7,6 +7,11 @@
 //! * `dcm-keys check --site ...` / `--dir DIR --ids ...` — loads every key as the daemons do
 //!   (mode 0600, owner) and reports.
 //!
+//! * `dcm-keys operator --site config/site.toml` (or `--out FILE`) — the operator's key,
+//!   `<key_dir>/operator.key`, that signs task requests over Zenoh; give it to
+//!   `dcm-gateway remote --operator-key FILE` on the operator's host (the gateway reads the
+//!   same file).
+//!
 //! Provision a robot by copying its one file, e.g.
 //! `install -m 600 keys/robot-3.key robot3:/etc/dcm/robot.key`, and start it with
 //! `dcm-robot --key-file /etc/dcm/robot.key`.
@@ -15,7 +20,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
-use dcm_keys::{key_path, load_key, provision, site_key_dir};
+use dcm_keys::{
+    key_path, load_key, operator_key_path, provision, provision_operator, site_key_dir,
+};
 
 #[derive(Parser)]
 #[command(
@@ -48,6 +55,18 @@ enum Cmd {
         #[command(flatten)]
         target: Target,
         /// Replace existing keys (the robots then need their new files).
+        #[arg(long)]
+        force: bool,
+    },
+    /// Generate the operator's key (signs task requests over Zenoh).
+    Operator {
+        /// Site file: the key goes to `<key_dir>/operator.key`.
+        #[arg(long, conflicts_with = "out")]
+        site: Option<PathBuf>,
+        /// The key file to write.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Replace an existing key (the operator then needs the new file).
         #[arg(long)]
         force: bool,
     },
@@ -104,6 +123,20 @@ fn main() -> Result<()> {
                 dir.display(),
                 ids.len() - written.len()
             );
+        }
+        Cmd::Operator { site, out, force } => {
+            let path = match (site, out) {
+                (_, Some(p)) => p,
+                (Some(s), None) => {
+                    let s = dcm_config::Site::load(&s)
+                        .with_context(|| format!("site {}", s.display()))?;
+                    operator_key_path(&site_key_dir(&s))
+                }
+                (None, None) => bail!("give --site FILE or --out FILE"),
+            };
+            provision_operator(&path, force)?;
+            load_key(&path)?;
+            println!("wrote {} (mode 0600)", path.display());
         }
         Cmd::Check { target } => {
             let (dir, ids) = resolve(&target)?;

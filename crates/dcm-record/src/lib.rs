@@ -18,7 +18,7 @@ pub mod topics;
 mod writer;
 
 pub use foxglove;
-pub use writer::{RecordOptions, Recorder, part_path};
+pub use writer::{Compression, RecordOptions, Recorder, part_path};
 
 use std::path::PathBuf;
 

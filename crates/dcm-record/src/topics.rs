@@ -19,6 +19,8 @@ pub const ROBOTS: &str = "/robots";
 pub const SCENE: &str = "/scene";
 /// `foxglove.Log`: log lines.
 pub const LOG: &str = "/log";
+/// `foxglove.Grid`: the learned map around one robot (dcm-monitor: `r_mean` and `h`, dB).
+pub const MAP: &str = "/dcm/map";
 /// [`Status`]: lambda_2, D_min, perturbation, tick time, QP outcome.
 pub const STATUS: &str = "/dcm/status";
 /// [`Tree`]: the maintained tree with h per direction.

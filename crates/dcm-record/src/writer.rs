@@ -7,9 +7,10 @@ use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use foxglove::messages::{FrameTransforms, Log, PosesInFrame, SceneUpdate, log::Level};
+use foxglove::messages::{FrameTransforms, Grid, Log, PosesInFrame, SceneUpdate, log::Level};
 use foxglove::{
-    Context, Encode, McapWriteOptions, McapWriter, PartialMetadata, RawChannel, Schema,
+    Context, Encode, McapCompression, McapWriteOptions, McapWriter, PartialMetadata, RawChannel,
+    Schema,
 };
 use serde::Serialize;
 
@@ -24,6 +25,43 @@ pub struct RecordOptions {
     /// Start a new part when the current one holds this many message bytes (0: never). A
     /// part ends up at most one message and the MCAP index larger.
     pub max_bytes: u64,
+    /// Chunk compression.
+    pub compression: Compression,
+}
+
+/// MCAP chunk compression (every reader of the format reads all three).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Compression {
+    /// Chunks stored as they are.
+    None,
+    /// zstd (the MCAP CLI's default; the smallest files).
+    #[default]
+    Zstd,
+    /// lz4 (faster, larger).
+    Lz4,
+}
+
+impl std::str::FromStr for Compression {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "none" => Ok(Self::None),
+            "zstd" => Ok(Self::Zstd),
+            "lz4" => Ok(Self::Lz4),
+            _ => Err(format!("compression {s:?}: expected none, zstd or lz4")),
+        }
+    }
+}
+
+impl Compression {
+    fn mcap(self) -> Option<McapCompression> {
+        match self {
+            Self::None => None,
+            Self::Zstd => Some(McapCompression::Zstd),
+            Self::Lz4 => Some(McapCompression::Lz4),
+        }
+    }
 }
 
 /// The path of part `k` of a recording whose first part is `path`.
@@ -93,6 +131,7 @@ impl Recorder {
             proto_channel::<SceneUpdate>(&ctx, topics::SCENE)?,
         );
         channels.insert(topics::LOG, proto_channel::<Log>(&ctx, topics::LOG)?);
+        channels.insert(topics::MAP, proto_channel::<Grid>(&ctx, topics::MAP)?);
         for t in JSON_TOPICS {
             let ch = ctx
                 .channel_builder(t)
@@ -150,9 +189,13 @@ impl Recorder {
             path: path.clone(),
             source: e,
         })?;
-        let handle = McapWriter::with_options(McapWriteOptions::new().library("dcm-record"))
-            .context(&self.ctx)
-            .create(BufWriter::new(file))?;
+        let handle = McapWriter::with_options(
+            McapWriteOptions::new()
+                .library("dcm-record")
+                .compression(o.compression.mcap()),
+        )
+        .context(&self.ctx)
+        .create(BufWriter::new(file))?;
         self.handle = Some(handle);
         self.files.push(path);
         self.part_bytes = 0;
@@ -236,6 +279,11 @@ impl Recorder {
     /// `/scene`.
     pub fn scene(&mut self, t_ns: u64, msg: &SceneUpdate) -> Result<(), RecordError> {
         self.proto(topics::SCENE, t_ns, msg)
+    }
+
+    /// `/dcm/map`.
+    pub fn grid(&mut self, t_ns: u64, msg: &Grid) -> Result<(), RecordError> {
+        self.proto(topics::MAP, t_ns, msg)
     }
 
     /// `/log`: one line from `name` at `level`.

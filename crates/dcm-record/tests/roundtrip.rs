@@ -5,7 +5,7 @@ use dcm_record::foxglove::messages::{PosesInFrame, SceneUpdate, log::Level};
 use dcm_record::reader::{read, read_parts};
 use dcm_record::scene::{self, RobotPose};
 use dcm_record::topics::{self, Status, TreeEdge};
-use dcm_record::{RecordOptions, Recorder, part_path};
+use dcm_record::{Compression, RecordOptions, Recorder, part_path};
 
 fn tmp(name: &str) -> std::path::PathBuf {
     let d = std::env::temp_dir().join(format!("dcm-record-{}-{name}", std::process::id()));
@@ -40,6 +40,7 @@ fn every_topic_reads_back_in_order_with_exact_values() {
     let mut r = Recorder::new(Some(RecordOptions {
         path: path.clone(),
         max_bytes: 0,
+        compression: Default::default(),
     }))
     .unwrap();
     let robots = [
@@ -127,6 +128,7 @@ fn rotation_bounds_each_part_and_keeps_every_message() {
     let mut r = Recorder::new(Some(RecordOptions {
         path: path.clone(),
         max_bytes: 20_000,
+        compression: Default::default(),
     }))
     .unwrap();
     let n = 400u64;
@@ -166,6 +168,9 @@ fn a_corrupt_file_is_an_error_not_a_panic() {
     let mut r = Recorder::new(Some(RecordOptions {
         path: path.clone(),
         max_bytes: 0,
+        // Uncompressed: the flipped bytes land in the messages' framing or payload (in a
+        // compressed file the middle may be the index; the chunk CRC covers the rest).
+        compression: Compression::None,
     }))
     .unwrap();
     for k in 0..50 {
@@ -198,4 +203,55 @@ fn a_corrupt_file_is_an_error_not_a_panic() {
         }
     }
     assert!(read(&dir.join("missing.mcap")).is_err());
+}
+
+/// The same messages written with each chunk compression read back identical (the oracle:
+/// the uncompressed file's messages); the compressed files are smaller.
+#[test]
+fn compressed_recordings_read_back_the_same_messages() {
+    let dir = tmp("compression");
+    let mut sizes = vec![];
+    let mut reads = vec![];
+    for (k, c) in [Compression::None, Compression::Zstd, Compression::Lz4]
+        .into_iter()
+        .enumerate()
+    {
+        let path = dir.join(format!("run-{k}.mcap"));
+        let mut r = Recorder::new(Some(RecordOptions {
+            path: path.clone(),
+            max_bytes: 0,
+            compression: c,
+        }))
+        .unwrap();
+        for i in 0..400u64 {
+            r.json(topics::STATUS, i * 1000, &status(i, 0.5 + i as f64 * 1e-3))
+                .unwrap();
+            let p = [RobotPose {
+                id: 0,
+                x: i as f64 * 0.01,
+                y: 0.0,
+                theta: 0.0,
+            }];
+            r.robots(i * 1000, &scene::poses(i * 1000, &p)).unwrap();
+        }
+        r.close().unwrap();
+        sizes.push(std::fs::metadata(&path).unwrap().len());
+        let rec = read(&path).unwrap();
+        reads.push(
+            rec.messages
+                .iter()
+                .map(|m| (m.topic.clone(), m.log_time, m.data.clone()))
+                .collect::<Vec<_>>(),
+        );
+    }
+    assert_eq!(reads[0].len(), 800);
+    assert_eq!(reads[1], reads[0], "zstd");
+    assert_eq!(reads[2], reads[0], "lz4");
+    assert!(
+        sizes[1] < sizes[0] && sizes[2] < sizes[0],
+        "sizes none/zstd/lz4: {sizes:?}"
+    );
+    assert_eq!("zstd".parse::<Compression>(), Ok(Compression::Zstd));
+    assert!("gzip".parse::<Compression>().is_err());
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -148,6 +148,15 @@ pub struct MonitorConfig {
     pub ws_listen: SocketAddr,
     /// Serve the live view at all.
     pub live: bool,
+    /// The robot (id) whose learned map `/dcm/map` shows: the model's mean R and barrier h
+    /// of the link between a robot at each cell and this one.
+    pub map_robot: u16,
+    /// `/dcm/map` grids per second (0: none).
+    pub map_hz: f64,
+    /// Cells along the map's longer side (the grid covers the world's bounds).
+    pub map_cells: u32,
+    /// MCAP chunk compression: "none", "zstd" or "lz4" (`--compression`).
+    pub compression: String,
 }
 
 impl Default for MonitorConfig {
@@ -158,6 +167,10 @@ impl Default for MonitorConfig {
             max_file_mb: 256,
             ws_listen: SocketAddr::from(([127, 0, 0, 1], 8765)),
             live: true,
+            map_robot: 0,
+            map_hz: 1.0,
+            map_cells: 40,
+            compression: "zstd".into(),
         }
     }
 }
@@ -432,6 +445,19 @@ impl Site {
             0,
             MAX_MONITOR_FILE_MB,
         )?;
+        if !(c.monitor.map_hz.is_finite() && (0.0..=10.0).contains(&c.monitor.map_hz)) {
+            return Err(self.invalid("monitor.map_hz", "must be in [0, 10] (0: no map)"));
+        }
+        within("monitor.map_cells", u64::from(c.monitor.map_cells), 2, 200)?;
+        if !c.robots.iter().any(|r| r.id == c.monitor.map_robot) {
+            return Err(self.invalid("monitor.map_robot", "not a robot of the site"));
+        }
+        if !matches!(c.monitor.compression.as_str(), "none" | "zstd" | "lz4") {
+            return Err(self.invalid(
+                "monitor.compression",
+                "must be \"none\", \"zstd\" or \"lz4\"",
+            ));
+        }
         if c.controller.realtime_priority > 99 {
             return Err(self.invalid(
                 "controller.realtime_priority",

@@ -76,6 +76,7 @@ impl McapSink {
         let mut rec = Recorder::new(Some(RecordOptions {
             path: path.to_path_buf(),
             max_bytes,
+            compression: Default::default(),
         }))?;
         rec.json(topics::SETUP, 0, setup)?;
         rec.log_line(

@@ -242,11 +242,13 @@ fn experiment_recording_holds_every_topic_and_replays_bit_identically() {
             );
             plotted += 1;
         }
+        // `/dcm/map` is the monitor's (it needs the daemons' snapshots): tests/monitor.rs.
         for t in panel["topics"]
             .as_object()
             .into_iter()
             .flatten()
             .map(|(t, _)| t)
+            .filter(|t| *t != topics::MAP)
         {
             assert!(
                 dcm.topic(t).next().is_some(),

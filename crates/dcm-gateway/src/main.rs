@@ -2,26 +2,34 @@
 //!
 //! * `dcm-gateway serve --site S`: on the base station. Subscribes to the controller's status
 //!   and the robots' states (iceoryx2, like `dcm-monitor`: never on the controller's loop) and
-//!   publishes them on Zenoh (`dcm/<ipc_prefix>/status`, `.../telemetry`, JSON); takes task
-//!   places from `dcm/<ipc_prefix>/tasks/set`, checks them (one finite place per robot) and
-//!   publishes them on the stack's task places service (single writer, held only while
-//!   publishing, like `dcm-stack set-tasks`), answering on `.../tasks/ack`. It never opens
-//!   the commands service: the robots' command path stays on the base station.
+//!   publishes them on Zenoh (`dcm/<ipc_prefix>/status`, `.../telemetry`, `.../readings`,
+//!   `.../tasks/places`, JSON: [`dcm_gateway::wire`]); takes task places from
+//!   `dcm/<ipc_prefix>/tasks/set` only when signed with the operator's key
+//!   ([`dcm_gateway::operator`]), checks them (one finite place per robot) and publishes them
+//!   on the stack's task places service (single writer, held only while publishing, like
+//!   `dcm-stack set-tasks`), answering on `.../tasks/ack`. It never opens the commands
+//!   service: the robots' command path stays on the base station.
 //! * `dcm-gateway remote --connect tcp/HOST:PORT --prefix P`: on another host. Watches the
 //!   status through Zenoh only, prints each tick and its latency from the controller's
-//!   publication (same host: one clock), and optionally sets task places.
+//!   publication (same host: one clock), and optionally sets task places
+//!   (`--set-tasks ... --operator-key FILE`).
 
 use std::process::ExitCode;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
+use std::path::{Path, PathBuf};
+
 use anyhow::{Context, Result, anyhow, bail};
 use clap::{Parser, Subcommand};
 use dcm_config::Site;
 use dcm_daemon::Lifecycle;
+use dcm_gateway::operator::{self, OperatorAuth};
+use dcm_gateway::wire::{self, RemoteStatus, TaskAck, TaskRequest};
+use dcm_gateway::{key, session};
 use dcm_msgs::ports::DcmNode;
-use dcm_msgs::{ControllerStatus, Message, RobotStates, TaskPlaces, monotonic_ns};
-use serde::{Deserialize, Serialize};
+use dcm_msgs::{ControllerStatus, Message, RobotStates, RssiBatch, TaskPlaces, monotonic_ns};
+use dcm_record::topics::{Reading, Readings, Tasks};
 use zenoh::Wait;
 
 #[derive(Parser)]
@@ -50,6 +58,10 @@ enum Cmd {
         /// Telemetry messages per second.
         #[arg(long, default_value_t = 10.0)]
         telemetry_hz: f64,
+        /// The operator's key (`dcm-keys operator`); default `<key_dir>/operator.key`.
+        /// Without one, every task request is refused.
+        #[arg(long)]
+        operator_key: Option<PathBuf>,
     },
     /// On another host: watch the status and set tasks through Zenoh only.
     Remote {
@@ -65,86 +77,92 @@ enum Cmd {
         /// Task places to set after the first status, `x,y` per robot separated by `;`.
         #[arg(long)]
         set_tasks: Option<String>,
+        /// The operator's key file (mode 0600) that signs the task request.
+        #[arg(long)]
+        operator_key: Option<PathBuf>,
+        /// Send the task request unsigned (it is refused: for checking a gateway).
+        #[arg(long)]
+        unsigned: bool,
     },
 }
 
-/// `dcm/<prefix>/...` (a prefix with Zenoh's wildcard or reserved characters is refused).
-fn key(prefix: &str, leaf: &str) -> Result<String> {
-    let p = prefix.trim_matches('/');
-    if p.is_empty() || p.contains(['*', '$', '?', '#']) {
-        bail!("ipc prefix {prefix:?} cannot be a Zenoh key expression");
+/// The last accepted operator counter, kept across the gateway's restarts (0 if none).
+fn load_counter(path: &Path) -> u64 {
+    std::fs::read_to_string(path)
+        .ok()
+        .and_then(|t| t.trim().parse().ok())
+        .unwrap_or(0)
+}
+
+fn store_counter(path: &Path, c: u64) {
+    let r = path
+        .parent()
+        .map_or(Ok(()), std::fs::create_dir_all)
+        .and_then(|()| std::fs::write(path, format!("{c}\n")));
+    if let Err(e) = r {
+        tracing::warn!(
+            "{}: {e} (the replay floor is kept in memory only)",
+            path.display()
+        );
     }
-    Ok(format!("dcm/{p}/{leaf}"))
 }
 
-/// The status as published on Zenoh.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct RemoteStatus {
-    /// The controller's publish stamp (`CLOCK_MONOTONIC` ns of the base station).
-    stamp_ns: u64,
-    tick: u64,
-    outcome: u32,
-    model_seq: u64,
-    last_step_us: u32,
-    perturbation: Option<f64>,
-    min_tree_h: Option<f64>,
-    tree: Vec<[u16; 2]>,
-}
-
-/// A task request and its answer.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct TaskRequest {
-    id: u64,
-    places: Vec<[f64; 2]>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct TaskAck {
-    id: u64,
-    accepted: bool,
-    reason: String,
-}
-
-fn session(listen: &[String], connect: &[String]) -> Result<zenoh::Session> {
-    let mut c = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, k: &str, v: String| {
-        c.insert_json5(k, &v)
-            .map_err(|e| anyhow!("zenoh config {k}: {e}"))
-    };
-    set(&mut c, "mode", "\"peer\"".into())?;
-    set(&mut c, "scouting/multicast/enabled", "false".into())?;
-    set(&mut c, "listen/endpoints", serde_json::to_string(listen)?)?;
-    set(&mut c, "connect/endpoints", serde_json::to_string(connect)?)?;
-    zenoh::open(c)
-        .wait()
-        .map_err(|e| anyhow!("opening the Zenoh session: {e}"))
-}
-
-fn serve(site: &std::path::Path, listen: &[String], connect: &[String], hz: f64) -> Result<()> {
+fn serve(
+    site: &Path,
+    listen: &[String],
+    connect: &[String],
+    hz: f64,
+    operator_key: Option<&Path>,
+) -> Result<()> {
     let site = Site::load(site).context("loading the site")?;
     let prefix = &site.config.ipc_prefix;
     let n = site.config.robots.len();
+    let key_path = operator_key.map_or_else(
+        || dcm_keys::operator_key_path(&dcm_keys::site_key_dir(&site)),
+        Path::to_path_buf,
+    );
+    let op_key = match dcm_keys::load_key(&key_path) {
+        Ok(k) => Some(k),
+        Err(e) if operator_key.is_some() => return Err(e).context("the operator key"),
+        Err(e) => {
+            tracing::warn!("no operator key ({e}): every task request will be refused");
+            None
+        }
+    };
+    let counter_path = site.config.state_dir.join("gateway/operator.counter");
+    let mut auth = OperatorAuth::new(prefix, op_key, load_counter(&counter_path));
     let z = session(listen, connect)?;
     let zerr = |e: zenoh::Error| anyhow!("zenoh: {e}");
     let status_pub = z
-        .declare_publisher(key(prefix, "status")?)
+        .declare_publisher(key(prefix, wire::STATUS)?)
         .wait()
         .map_err(zerr)?;
     let telemetry_pub = z
-        .declare_publisher(key(prefix, "telemetry")?)
+        .declare_publisher(key(prefix, wire::TELEMETRY)?)
+        .wait()
+        .map_err(zerr)?;
+    let readings_pub = z
+        .declare_publisher(key(prefix, wire::READINGS)?)
+        .wait()
+        .map_err(zerr)?;
+    let places_pub = z
+        .declare_publisher(key(prefix, wire::TASK_PLACES)?)
         .wait()
         .map_err(zerr)?;
     let ack_pub = z
-        .declare_publisher(key(prefix, "tasks/ack")?)
+        .declare_publisher(key(prefix, wire::TASKS_ACK)?)
         .wait()
         .map_err(zerr)?;
     let tasks_sub = z
-        .declare_subscriber(key(prefix, "tasks/set")?)
+        .declare_subscriber(key(prefix, wire::TASKS_SET)?)
         .wait()
         .map_err(zerr)?;
     let node = DcmNode::new("dcm-gateway", prefix)?;
     let mut status = node.inbox::<ControllerStatus>()?;
+    let mut rssi = node.inbox::<RssiBatch>()?;
     let mut states = node.latest::<RobotStates>()?;
+    let mut places_in = node.latest::<TaskPlaces>()?;
+    let mut places_seq = None;
     let signals = dcm_daemon::Signals::install().context("installing signal handlers")?;
     let stop = signals.shutdown_flag();
     let period = Duration::from_secs_f64(1.0 / hz.clamp(0.1, 100.0));
@@ -156,18 +174,8 @@ fn serve(site: &std::path::Path, listen: &[String], connect: &[String], hz: f64)
     while !stop.load(Ordering::Relaxed) {
         let mut got = 0;
         let d = status.drain(64, |s| {
-            let msg = RemoteStatus {
-                stamp_ns: s.header().stamp_ns,
-                tick: s.tick,
-                outcome: s.outcome,
-                model_seq: s.model_seq,
-                last_step_us: s.last_step_us,
-                perturbation: s.perturbation.is_finite().then_some(s.perturbation),
-                min_tree_h: s.min_tree_h.is_finite().then_some(s.min_tree_h),
-                tree: s.tree().map(<[_]>::to_vec).unwrap_or_default(),
-            };
-            let ok = serde_json::to_vec(&msg)
-                .ok()
+            let ok = RemoteStatus::of(s)
+                .and_then(|msg| serde_json::to_vec(&msg).ok())
                 .is_some_and(|b| status_pub.put(b).wait().is_ok());
             if ok {
                 sent += 1;
@@ -176,6 +184,41 @@ fn serve(site: &std::path::Path, listen: &[String], connect: &[String], hz: f64)
             }
         })?;
         got += d.accepted;
+        let d = rssi.drain(64, |m| {
+            let Ok(samples) = m.as_slice() else {
+                return;
+            };
+            let msg = Readings {
+                t_ns: m.header().stamp_ns,
+                samples: samples
+                    .iter()
+                    .map(|s| Reading {
+                        tx: s.tx,
+                        rx: s.rx,
+                        rssi_db: f64::from(s.rssi_db),
+                        stamp_ns: s.stamp_ns,
+                    })
+                    .collect(),
+            };
+            if let Ok(b) = serde_json::to_vec(&msg) {
+                let _ = readings_pub.put(b).wait();
+            }
+        })?;
+        got += d.accepted;
+        if places_in.poll()?
+            && let Some(p) = places_in.get()
+            && places_seq != Some(p.header().seq)
+            && let Ok(places) = p.as_slice()
+        {
+            places_seq = Some(p.header().seq);
+            let msg = Tasks {
+                t_ns: p.header().stamp_ns,
+                places: places.to_vec(),
+            };
+            if let Ok(b) = serde_json::to_vec(&msg) {
+                let _ = places_pub.put(b).wait();
+            }
+        }
         if Instant::now() >= next_telemetry {
             next_telemetry += period;
             states.poll()?;
@@ -195,8 +238,22 @@ fn serve(site: &std::path::Path, listen: &[String], connect: &[String], hz: f64)
         while let Ok(Some(sample)) = tasks_sub.try_recv() {
             got += 1;
             let bytes = sample.payload().to_bytes();
-            let (id, result) = match serde_json::from_slice::<TaskRequest>(&bytes) {
-                Err(e) => (0, Err(format!("not a task request: {e}"))),
+            let checked = auth.check(&bytes);
+            if let Err((id, why)) = &checked {
+                let c = auth.refused();
+                tracing::warn!(
+                    "task request {id} refused: {why} (refused so far: {} unsigned, {} bad tag, {} replayed, {} no key, {} bad body)",
+                    c.unsigned,
+                    c.bad_tag,
+                    c.replayed,
+                    c.no_key,
+                    c.body
+                );
+            } else {
+                store_counter(&counter_path, auth.last());
+            }
+            let (id, result) = match checked {
+                Err((id, why)) => (id, Err(why.to_string())),
                 Ok(r) if r.places.len() != n => (
                     r.id,
                     Err(format!("{} places for {n} robots", r.places.len())),
@@ -269,19 +326,47 @@ fn parse_places(s: &str) -> Result<Vec<[f64; 2]>> {
         .collect()
 }
 
-fn remote(connect: &[String], prefix: &str, watch_s: f64, set_tasks: Option<&str>) -> Result<()> {
+/// The remote's counter: Unix time in us (grows across runs while the clock does).
+fn unix_us() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_micros()).unwrap_or(u64::MAX))
+}
+
+struct RemoteArgs<'a> {
+    connect: &'a [String],
+    prefix: &'a str,
+    watch_s: f64,
+    set_tasks: Option<&'a str>,
+    operator_key: Option<&'a Path>,
+    unsigned: bool,
+}
+
+fn remote(a: &RemoteArgs<'_>) -> Result<()> {
+    let RemoteArgs {
+        connect,
+        prefix,
+        watch_s,
+        set_tasks,
+        ..
+    } = *a;
+    let op_key = match (a.operator_key, a.unsigned, set_tasks) {
+        (Some(p), false, _) => Some(dcm_keys::load_key(p).context("the operator key")?),
+        (None, false, Some(_)) => bail!("--set-tasks needs --operator-key FILE (or --unsigned)"),
+        _ => None,
+    };
     let z = session(&[], connect)?;
     let zerr = |e: zenoh::Error| anyhow!("zenoh: {e}");
     let status = z
-        .declare_subscriber(key(prefix, "status")?)
+        .declare_subscriber(key(prefix, wire::STATUS)?)
         .wait()
         .map_err(zerr)?;
     let acks = z
-        .declare_subscriber(key(prefix, "tasks/ack")?)
+        .declare_subscriber(key(prefix, wire::TASKS_ACK)?)
         .wait()
         .map_err(zerr)?;
     let tasks = z
-        .declare_publisher(key(prefix, "tasks/set")?)
+        .declare_publisher(key(prefix, wire::TASKS_SET)?)
         .wait()
         .map_err(zerr)?;
     let places = set_tasks.map(parse_places).transpose()?;
@@ -316,7 +401,11 @@ fn remote(connect: &[String], prefix: &str, watch_s: f64, set_tasks: Option<&str
                     id: 1,
                     places: p.clone(),
                 };
-                tasks.put(serde_json::to_vec(&req)?).wait().map_err(zerr)?;
+                let payload = match &op_key {
+                    Some(k) => serde_json::to_vec(&operator::sign(k, prefix, unix_us(), &req))?,
+                    None => serde_json::to_vec(&req)?,
+                };
+                tasks.put(payload).wait().map_err(zerr)?;
                 asked = true;
             }
         }
@@ -359,12 +448,28 @@ fn main() -> ExitCode {
             listen,
             connect,
             telemetry_hz,
-        } => serve(site, listen, connect, *telemetry_hz),
+            operator_key,
+        } => serve(
+            site,
+            listen,
+            connect,
+            *telemetry_hz,
+            operator_key.as_deref(),
+        ),
         Cmd::Remote {
             connect,
             prefix,
             watch_s,
             set_tasks,
-        } => remote(connect, prefix, *watch_s, set_tasks.as_deref()),
+            operator_key,
+            unsigned,
+        } => remote(&RemoteArgs {
+            connect,
+            prefix,
+            watch_s: *watch_s,
+            set_tasks: set_tasks.as_deref(),
+            operator_key: operator_key.as_deref(),
+            unsigned: *unsigned,
+        }),
     })
 }

@@ -34,6 +34,16 @@ struct Args {
     /// Serve no live view.
     #[arg(long)]
     no_live: bool,
+    /// MCAP chunk compression: none, zstd, lz4 (default: the site's `monitor.compression`).
+    #[arg(long)]
+    compression: Option<dcm_record::Compression>,
+    /// Take the stack through Zenoh from a `dcm-gateway serve` at these endpoints (e.g.
+    /// `tcp/10.0.0.2:7447`) instead of its iceoryx2 services: for another host.
+    #[arg(long)]
+    zenoh: Vec<String>,
+    /// The stack's `ipc_prefix` on the gateway's host (with --zenoh; default: the site's).
+    #[arg(long)]
+    prefix: Option<String>,
     /// Check the site file and exit.
     #[arg(long)]
     check_config: bool,
@@ -59,6 +69,9 @@ fn real_main(args: &Args) -> Result<()> {
     if args.no_live {
         opts.live = None;
     }
+    if let Some(c) = args.compression {
+        opts.compression = c;
+    }
     if args.check_config {
         println!(
             "{}: ok: site {:?}, {} robots, ipc prefix {:?}, recording {}, live view {}",
@@ -75,7 +88,13 @@ fn real_main(args: &Args) -> Result<()> {
         return Ok(());
     }
     let signals = dcm_daemon::Signals::install().context("installing signal handlers")?;
-    let c = dcm_monitor::run(&site, &opts, signals.shutdown_flag())?;
+    let prefix = args.prefix.as_deref().unwrap_or(&site.config.ipc_prefix);
+    let mut source: Box<dyn dcm_monitor::Source> = if args.zenoh.is_empty() {
+        Box::new(dcm_monitor::IpcSource::new(prefix)?)
+    } else {
+        Box::new(dcm_monitor::ZenohSource::new(&args.zenoh, prefix)?)
+    };
+    let c = dcm_monitor::run(&site, &opts, source.as_mut(), signals.shutdown_flag())?;
     tracing::info!("done: {c:?}");
     Ok(())
 }

@@ -8,7 +8,9 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result};
 use dcm_config::Site;
-use dcm_msgs::ports::DcmNode;
+use dcm_core::gp_view::PackedGpBuf;
+use dcm_core::link::BarrierForm;
+use dcm_gateway::wire::RemoteStatus;
 use dcm_msgs::{
     CommandMode, ControllerStatus, Message, ModelSnapshot, RobotStates, RssiBatch, StepOutcome,
     TaskPlaces, WheelCommands, monotonic_ns, robot_flags, status_flags,
@@ -19,7 +21,11 @@ use dcm_record::topics::{
     self, Command, Commands, Reading, Readings, Setup, States, Status, Tasks, Tree, TreeEdge,
     finite,
 };
-use dcm_record::{RecordOptions, Recorder, snapshot};
+use dcm_record::{Compression, RecordOptions, Recorder, snapshot};
+
+use crate::map::MapGrid;
+
+use crate::source::Source;
 
 /// Readings older than this (relative to the controller's tick) are not in the measured
 /// graph (the controller's own rule, `ReadingTable::current`).
@@ -34,6 +40,8 @@ pub struct MonitorOptions {
     pub max_bytes: u64,
     /// The live view's address (`None`: no live view).
     pub live: Option<SocketAddr>,
+    /// Chunk compression of the recording.
+    pub compression: Compression,
 }
 
 impl MonitorOptions {
@@ -48,6 +56,8 @@ impl MonitorOptions {
             }),
             max_bytes: m.max_file_mb.saturating_mul(1 << 20),
             live: m.live.then_some(m.ws_listen),
+            // The site checked the name.
+            compression: m.compression.parse().unwrap_or_default(),
         }
     }
 }
@@ -73,6 +83,34 @@ pub struct Counters {
     pub write_errors: u64,
     /// Status ticks missing between two received ones (the monitor fell behind).
     pub status_gaps: u64,
+    /// `/dcm/map` grids written.
+    pub maps: u64,
+}
+
+/// A snapshot as the map evaluates it.
+type MapModel = Arc<(PackedGpBuf, BarrierForm)>;
+
+/// One grid to compute: at `t_ns` (the log time of the poses it uses), with `model`, for the
+/// chosen robot's control point.
+struct MapJob {
+    t_ns: u64,
+    model: MapModel,
+    robot: [f64; 2],
+}
+
+/// The learned map's state: the chosen robot, the newest snapshot, and the worker thread that
+/// evaluates the GP over the grid (O(cells Q^2): seconds at 2000 points), so the monitor's
+/// loop keeps draining its services meanwhile. One job at a time; a slow map refreshes less
+/// often than `map_hz`, it never queues.
+struct MapState {
+    robot: usize,
+    period_ns: u64,
+    next_ns: u64,
+    projection: f64,
+    model: Option<MapModel>,
+    jobs: std::sync::mpsc::SyncSender<MapJob>,
+    done: std::sync::mpsc::Receiver<foxglove::messages::Grid>,
+    busy: bool,
 }
 
 /// The monitor's state between messages (see the crate docs).
@@ -93,6 +131,11 @@ pub struct Monitor {
     held: bool,
     buf: Vec<u8>,
     counters: Counters,
+    map: Option<MapState>,
+}
+
+fn outcome_of(code: u32) -> Result<StepOutcome, dcm_msgs::MsgError> {
+    StepOutcome::try_from(code)
 }
 
 fn outcome_name(o: Result<StepOutcome, dcm_msgs::MsgError>) -> &'static str {
@@ -113,6 +156,61 @@ fn mode_name(m: Result<CommandMode, dcm_msgs::MsgError>) -> &'static str {
         Ok(CommandMode::ShutdownStop) => "shutdown_stop",
         Err(_) => "unknown",
     }
+}
+
+/// The map of `site`'s `[monitor]` settings over its world's bounds (`None`: off, or the
+/// world cannot be read or the worker not started, with a warning).
+fn map_state(site: &Site, eps: f64) -> Option<MapState> {
+    let m = &site.config.monitor;
+    if m.map_hz <= 0.0 {
+        return None;
+    }
+    let robot = site
+        .config
+        .robots
+        .iter()
+        .position(|r| r.id == m.map_robot)?;
+    let bounds = match dcm_world::OccupancyMap::load_dir(&site.config.world) {
+        Ok(w) => {
+            let b = w.bounds();
+            [b.min.x, b.min.y, b.max.x, b.max.y]
+        }
+        Err(e) => {
+            tracing::warn!("no /dcm/map: the world cannot be read: {e}");
+            return None;
+        }
+    };
+    let grid = MapGrid::new(bounds, m.map_cells)?;
+    let (jobs, job_rx) = std::sync::mpsc::sync_channel::<MapJob>(1);
+    let (done_tx, done) = std::sync::mpsc::sync_channel(1);
+    let worker = std::thread::Builder::new()
+        .name("dcm-monitor-map".into())
+        .spawn(move || {
+            let mut scratch = vec![];
+            // Ends when the monitor drops its sender.
+            while let Ok(j) = job_rx.recv() {
+                let (gp, form) = &*j.model;
+                let vals = grid.values(&gp.view(), form, eps, j.robot, &mut scratch);
+                if done_tx.send(grid.grid(j.t_ns, &vals)).is_err() {
+                    break;
+                }
+            }
+        });
+    if let Err(e) = worker {
+        tracing::warn!("no /dcm/map: starting its thread: {e}");
+        return None;
+    }
+    Some(MapState {
+        robot,
+        period_ns: (1e9 / m.map_hz) as u64,
+        next_ns: 0,
+        // The controller's and the ingest's Khepera IV drive constants.
+        projection: dcm_core::unicycle::DriveParams::default().projection,
+        model: None,
+        jobs,
+        done,
+        busy: false,
+    })
 }
 
 impl Monitor {
@@ -171,6 +269,7 @@ impl Monitor {
             held: false,
             buf: vec![],
             counters: Counters::default(),
+            map: map_state(site, sc.data.eps),
         })
     }
 
@@ -205,17 +304,28 @@ impl Monitor {
             self.counters.invalid += 1;
             return;
         };
+        self.states(&States::from_robots(
+            m.header().stamp_ns,
+            m.header().seq,
+            robots,
+        ));
+    }
+
+    /// Robot states (from any source): `/dcm/states` (every robot), `/tf` and `/robots` (the
+    /// robots flagged ALIVE with a finite pose).
+    pub fn states(&mut self, msg: &States) {
         self.counters.states += 1;
         let t = self.now();
-        let mut poses = Vec::with_capacity(robots.len());
-        for r in robots {
+        let mut poses = Vec::with_capacity(msg.robots.len());
+        for r in &msg.robots {
             let p = RobotPose {
                 id: r.id,
                 x: r.x,
                 y: r.y,
                 theta: r.theta,
             };
-            let alive = r.has(robot_flags::ALIVE);
+            let alive = r.flags & robot_flags::ALIVE != 0
+                && [r.x, r.y, r.theta].iter().all(|v| v.is_finite());
             if let Some(k) = self.index(r.id) {
                 self.poses[k] = alive.then_some(p);
             }
@@ -224,13 +334,51 @@ impl Monitor {
                 poses.push(p);
             }
         }
-        let msg = States::from_robots(m.header().stamp_ns, m.header().seq, robots);
-        let r = self.rec.json(topics::STATES, t, &msg);
+        let r = self.rec.json(topics::STATES, t, msg);
         self.wrote(r);
         let r = self.rec.tf(t, &scene::frame_transforms(t, &poses));
         self.wrote(r);
         let r = self.rec.robots(t, &scene::poses(t, &poses));
         self.wrote(r);
+        self.map_if_due(t);
+    }
+
+    /// `/dcm/map`: writes a grid the worker finished (logged when it arrives; its own stamp
+    /// is the time of the poses it used), and hands the worker the next one at its rate, once
+    /// there is a snapshot and the chosen robot's pose.
+    fn map_if_due(&mut self, t: u64) {
+        let Some(map) = &mut self.map else {
+            return;
+        };
+        let finished = map.done.try_recv().ok();
+        if finished.is_some() {
+            map.busy = false;
+        }
+        let next = if map.busy || t < map.next_ns {
+            None
+        } else if let (Some(model), Some(p)) = (&map.model, self.poses[map.robot]) {
+            Some(MapJob {
+                t_ns: t,
+                model: model.clone(),
+                // The robot's control point: the GP's inputs are control points.
+                robot: [
+                    p.x + map.projection * p.theta.cos(),
+                    p.y + map.projection * p.theta.sin(),
+                ],
+            })
+        } else {
+            None
+        };
+        if let Some(job) = next {
+            map.next_ns = t + map.period_ns;
+            map.busy = map.jobs.try_send(job).is_ok();
+        }
+        if let Some(g) = finished {
+            let now = self.now();
+            let r = self.rec.grid(now, &g);
+            self.counters.maps += 1;
+            self.wrote(r);
+        }
     }
 
     /// An RSSI batch: `/dcm/readings`.
@@ -239,17 +387,6 @@ impl Monitor {
             self.counters.invalid += 1;
             return;
         };
-        self.counters.rssi += 1;
-        let n = self.ids.len();
-        for s in samples {
-            if let (Some(tx), Some(rx)) = (self.index(s.tx), self.index(s.rx)) {
-                let slot = &mut self.readings[tx * n + rx];
-                if s.stamp_ns >= slot.1 {
-                    *slot = (f64::from(s.rssi_db), s.stamp_ns);
-                }
-            }
-        }
-        let t = self.now();
         let msg = Readings {
             t_ns: m.header().stamp_ns,
             samples: samples
@@ -262,7 +399,23 @@ impl Monitor {
                 })
                 .collect(),
         };
-        let r = self.rec.json(topics::READINGS, t, &msg);
+        self.readings(&msg);
+    }
+
+    /// An RSSI batch (from any source): `/dcm/readings`.
+    pub fn readings(&mut self, msg: &Readings) {
+        self.counters.rssi += 1;
+        let n = self.ids.len();
+        for s in &msg.samples {
+            if let (Some(tx), Some(rx)) = (self.index(s.tx), self.index(s.rx)) {
+                let slot = &mut self.readings[tx * n + rx];
+                if s.stamp_ns >= slot.1 {
+                    *slot = (s.rssi_db, s.stamp_ns);
+                }
+            }
+        }
+        let t = self.now();
+        let r = self.rec.json(topics::READINGS, t, msg);
         self.wrote(r);
     }
 
@@ -272,8 +425,6 @@ impl Monitor {
             self.counters.invalid += 1;
             return;
         };
-        self.counters.commands += 1;
-        let t = self.now();
         let msg = Commands {
             t_ns: m.header().stamp_ns,
             seq: m.header().seq,
@@ -288,7 +439,15 @@ impl Monitor {
                 })
                 .collect(),
         };
-        let r = self.rec.json(topics::COMMANDS, t, &msg);
+        self.commands(&msg);
+    }
+
+    /// Wheel commands (from the stack's host only: they are never on Zenoh):
+    /// `/dcm/commands`.
+    pub fn commands(&mut self, msg: &Commands) {
+        self.counters.commands += 1;
+        let t = self.now();
+        let r = self.rec.json(topics::COMMANDS, t, msg);
         self.wrote(r);
     }
 
@@ -315,10 +474,19 @@ impl Monitor {
 
     /// The controller's status: `/dcm/status`, `/dcm/tree`, `/scene`, log lines on changes.
     pub fn on_status(&mut self, s: &ControllerStatus) {
-        let Ok(tree) = s.tree() else {
+        match RemoteStatus::of(s) {
+            Some(r) => self.status(&r),
+            None => self.counters.invalid += 1,
+        }
+    }
+
+    /// The controller's status (from any source): `/dcm/status`, `/dcm/tree`, `/scene`, log
+    /// lines on changes.
+    pub fn status(&mut self, s: &RemoteStatus) {
+        if s.tree_h.len() > s.tree.len() {
             self.counters.invalid += 1;
             return;
-        };
+        }
         self.counters.status += 1;
         if let Some(last) = self.last_tick
             && s.tick > last + 1
@@ -335,18 +503,22 @@ impl Monitor {
                 d_min = d_min.min((a.x - b.x).hypot(a.y - b.y));
             }
         }
-        let h = |v: f32| finite(f64::from(v));
-        let edges: Vec<TreeEdge> = tree
+        let h = |v: Option<f64>| v.and_then(finite);
+        let edges: Vec<TreeEdge> = s
+            .tree
             .iter()
-            .zip(&s.tree_h)
-            .map(|(e, hh)| TreeEdge {
-                a: e[0],
-                b: e[1],
-                h_ab: h(hh[0]),
-                h_ba: h(hh[1]),
+            .enumerate()
+            .map(|(k, e)| {
+                let hh = s.tree_h.get(k).copied().unwrap_or([None, None]);
+                TreeEdge {
+                    a: e[0],
+                    b: e[1],
+                    h_ab: h(hh[0]),
+                    h_ba: h(hh[1]),
+                }
             })
             .collect();
-        let outcome = outcome_name(s.outcome());
+        let outcome = outcome_name(outcome_of(s.outcome));
         let held = s.flags & status_flags::TASK_HELD != 0;
         let status = Status {
             t_ns: s.now_ns,
@@ -354,10 +526,10 @@ impl Monitor {
             outcome: outcome.into(),
             lambda2: Some(lambda2),
             d_min: finite(d_min),
-            perturbation: finite(s.perturbation),
+            perturbation: s.perturbation.and_then(finite),
             tick_us: f64::from(s.last_step_us),
-            slack: finite(s.slack),
-            min_tree_h: finite(s.min_tree_h),
+            slack: s.slack.and_then(finite),
+            min_tree_h: s.min_tree_h.and_then(finite),
             gp_size: u64::from(s.gp_size),
             model_seq: s.model_seq,
             warming_up: s.flags & status_flags::WARMING_UP != 0,
@@ -386,7 +558,7 @@ impl Monitor {
         );
         self.wrote(r);
         if self.outcome != Some(s.outcome) {
-            let level = match s.outcome() {
+            let level = match outcome_of(s.outcome) {
                 Ok(StepOutcome::Solved | StepOutcome::Recovered) => Level::Info,
                 _ => Level::Warning,
             };
@@ -400,7 +572,8 @@ impl Monitor {
             let msg = if held {
                 format!(
                     "tick {}: task held, a tree link is not certified (min h {:.2} dB)",
-                    s.tick, s.min_tree_h
+                    s.tick,
+                    s.min_tree_h.unwrap_or(f64::NAN)
                 )
             } else {
                 format!("tick {}: every tree link certified, task resumed", s.tick)
@@ -424,6 +597,23 @@ impl Monitor {
             return;
         };
         self.counters.models += 1;
+        if let Some(map) = &mut self.map {
+            let gp = PackedGpBuf {
+                x: x.to_vec(),
+                alpha: alpha.to_vec(),
+                chol: chol.to_vec(),
+                sigma_f: m.sigma_f,
+                length: m.length,
+            };
+            // A snapshot that fails the GP's checks is not evaluated (counted as invalid).
+            map.model = match gp.view().validate() {
+                Ok(()) => Some(Arc::new((gp, form))),
+                Err(_) => {
+                    self.counters.invalid += 1;
+                    None
+                }
+            };
+        }
         let lcb = match form {
             dcm_core::link::BarrierForm::Paper => None,
             dcm_core::link::BarrierForm::Lcb { beta, margin } => Some((beta, margin)),
@@ -463,21 +653,37 @@ impl Monitor {
             self.counters.invalid += 1;
             return;
         };
+        self.tasks(&Tasks {
+            t_ns: m.header().stamp_ns,
+            places: places.to_vec(),
+        });
+    }
+
+    /// New task places (from any source): `/dcm/tasks`.
+    pub fn tasks(&mut self, msg: &Tasks) {
+        if !msg.places.iter().flatten().all(|v| v.is_finite()) {
+            self.counters.invalid += 1;
+            return;
+        }
         self.counters.tasks += 1;
-        if places.len() == self.goals.len() {
-            self.goals.copy_from_slice(places);
+        if msg.places.len() == self.goals.len() {
+            self.goals.copy_from_slice(&msg.places);
         }
         let t = self.now();
-        let r = self.rec.json(
-            topics::TASKS,
-            t,
-            &Tasks {
-                t_ns: m.header().stamp_ns,
-                places: places.to_vec(),
-            },
-        );
+        let r = self.rec.json(topics::TASKS, t, msg);
         self.wrote(r);
-        self.log(Level::Info, &format!("task places {seq} received"));
+        self.log(
+            Level::Info,
+            &format!("task places received (stamp {} ns)", msg.t_ns),
+        );
+    }
+
+    /// Counts a message that failed its checks (a source's malformed payload).
+    pub fn invalid(&mut self, what: &str, why: &str) {
+        if self.counters.invalid == 0 {
+            tracing::warn!("{what}: {why} (further invalid messages are only counted)");
+        }
+        self.counters.invalid += 1;
     }
 
     /// What it saw.
@@ -499,12 +705,18 @@ impl Monitor {
     }
 }
 
-/// Runs the monitor of `site` until `stop` is set: subscribes, records, serves; returns what
-/// it saw.
-pub fn run(site: &Site, opts: &MonitorOptions, stop: &Arc<AtomicBool>) -> Result<Counters> {
+/// Runs the monitor of `site` until `stop` is set: takes what `source` delivers, records,
+/// serves; returns what it saw.
+pub fn run(
+    site: &Site,
+    opts: &MonitorOptions,
+    source: &mut dyn Source,
+    stop: &Arc<AtomicBool>,
+) -> Result<Counters> {
     let rec = Recorder::new(opts.mcap.as_ref().map(|p| RecordOptions {
         path: p.clone(),
         max_bytes: opts.max_bytes,
+        compression: opts.compression,
     }))
     .context("starting the recording")?;
     let server = match opts.live {
@@ -533,48 +745,23 @@ pub fn run(site: &Site, opts: &MonitorOptions, stop: &Arc<AtomicBool>) -> Result
         tracing::info!("recording to {}", p.display());
     }
     let mut mon = Monitor::new(site, rec)?;
-    let node = DcmNode::new("dcm-monitor", &site.config.ipc_prefix)?;
-    let mut states = node.inbox::<RobotStates>()?;
-    let mut rssi = node.inbox::<RssiBatch>()?;
-    let mut commands = node.inbox::<WheelCommands>()?;
-    let mut status = node.inbox::<ControllerStatus>()?;
-    let mut model = node.latest::<ModelSnapshot>()?;
-    let mut tasks = node.latest::<TaskPlaces>()?;
+    let from = source.describe();
+    tracing::info!("source: {from}");
+    mon.log(Level::Info, &format!("source: {from}"));
     let mut summary = dcm_daemon::Every::new(Duration::from_secs(10));
     while !stop.load(Ordering::Relaxed) {
-        let mut got = 0;
-        let mut bad = 0;
-        // Order within one pass: states first, so a status's scene shows the newest poses.
-        for d in [
-            states.drain(64, |m| mon.on_states(m))?,
-            rssi.drain(64, |m| mon.on_rssi(m))?,
-            commands.drain(64, |m| mon.on_commands(m))?,
-            status.drain(64, |m| mon.on_status(m))?,
-        ] {
-            got += d.accepted + d.rejected;
-            bad += d.rejected;
-        }
-        mon.counters.invalid += bad;
-        if model.poll()?
-            && let Some(m) = model.get()
-        {
-            mon.on_model(m);
-        }
-        if tasks.poll()?
-            && let Some(t) = tasks.get()
-        {
-            mon.on_tasks(t);
-        }
+        let got = source.pump(&mut mon)?;
         if summary.due() {
             let c = mon.counters();
             tracing::info!(
-                "{} states, {} RSSI batches, {} commands, {} status ({} ticks missed), {} models",
+                "{} states, {} RSSI batches, {} commands, {} status ({} ticks missed), {} models, {} invalid",
                 c.states,
                 c.rssi,
                 c.commands,
                 c.status,
                 c.status_gaps,
-                c.models
+                c.models,
+                c.invalid
             );
         }
         if got == 0 {

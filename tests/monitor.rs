@@ -6,16 +6,12 @@
 
 mod common;
 use common::ROOT;
-use dcm_record::foxglove::Decode;
-use dcm_record::foxglove::messages::{PosesInFrame, SceneUpdate};
+use dcm_record::foxglove::messages::{Grid, PosesInFrame, SceneUpdate};
 use dcm_record::reader::read_parts;
 use dcm_record::topics::{self, Commands, States, Status};
-use std::net::TcpListener;
 use std::path::PathBuf;
 use std::process::Command;
-use std::time::{Duration, Instant};
-use tungstenite::client::IntoClientRequest;
-use tungstenite::{Message, http::HeaderValue};
+use std::time::Duration;
 
 const N: usize = 5;
 
@@ -30,75 +26,6 @@ fn bins() -> PathBuf {
     ])
 }
 
-fn free_tcp_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .unwrap()
-}
-
-/// Connects to the live view, subscribes to `/robots` and returns the poses messages with
-/// their log times until `want` of them show every robot.
-fn live_poses(port: u16, want: usize, timeout: Duration) -> Vec<(u64, PosesInFrame)> {
-    let t0 = Instant::now();
-    let mut ws = loop {
-        let mut req = format!("ws://127.0.0.1:{port}")
-            .into_client_request()
-            .unwrap();
-        req.headers_mut().insert(
-            "Sec-WebSocket-Protocol",
-            HeaderValue::from_static("foxglove.sdk.v1"),
-        );
-        match tungstenite::connect(req) {
-            Ok((ws, _)) => break ws,
-            Err(_) if t0.elapsed() < timeout => std::thread::sleep(Duration::from_millis(100)),
-            Err(e) => panic!("no live view on port {port}: {e}"),
-        }
-    };
-    let mut robots_channel = None;
-    let mut out = vec![];
-    while out
-        .iter()
-        .filter(|(_, p): &&(u64, PosesInFrame)| p.poses.len() == N)
-        .count()
-        < want
-        && t0.elapsed() < timeout
-    {
-        match ws.read().unwrap() {
-            Message::Text(t) => {
-                let v: serde_json::Value = serde_json::from_str(&t).unwrap();
-                if v["op"] == "advertise" {
-                    for ch in v["channels"].as_array().unwrap() {
-                        assert_ne!(
-                            ch["topic"],
-                            topics::MODEL,
-                            "the live view carries no snapshots"
-                        );
-                        if ch["topic"] == topics::ROBOTS {
-                            assert_eq!(ch["schemaName"], "foxglove.PosesInFrame");
-                            robots_channel = ch["id"].as_u64();
-                        }
-                    }
-                    if let Some(id) = robots_channel {
-                        let sub = format!(
-                            r#"{{"op":"subscribe","subscriptions":[{{"id":7,"channelId":{id}}}]}}"#
-                        );
-                        ws.send(Message::Text(sub.into())).unwrap();
-                    }
-                }
-            }
-            // Opcode 1 (message data), subscription id, log time, payload.
-            Message::Binary(b) if b.first() == Some(&1) && b.len() >= 13 => {
-                assert_eq!(u32::from_le_bytes(b[1..5].try_into().unwrap()), 7);
-                let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
-                out.push((t, PosesInFrame::decode(&b[13..]).unwrap()));
-            }
-            _ => {}
-        }
-    }
-    out
-}
-
 #[test]
 fn stack_run_records_every_topic_and_serves_the_live_view() {
     let bins = bins();
@@ -107,7 +34,7 @@ fn stack_run_records_every_topic_and_serves_the_live_view() {
     std::fs::create_dir_all(&dir).unwrap();
     let prefix = dcm_msgs::services::unique_prefix("mon");
     let base = common::free_udp_block(N as u16 + 1, 3);
-    let port = free_tcp_port();
+    let port = common::free_tcp_port();
     let mut site = common::loopback_site(
         "monitor-e2e",
         &dir,
@@ -149,7 +76,7 @@ fn stack_run_records_every_topic_and_serves_the_live_view() {
 
     // The live view during the run: the robots where the team starts (it waits 2 s, then
     // moves at most 0.2 m/s).
-    let live = live_poses(port, 60, Duration::from_secs(20));
+    let live = common::live_poses(port, N, 60, Duration::from_secs(20));
     assert!(
         live.len() >= 20,
         "{} poses messages from the live view",
@@ -294,6 +221,75 @@ fn stack_run_records_every_topic_and_serves_the_live_view() {
     let r = dcm_sim::replay_stack::replay_stack(&no_model, &site).unwrap();
     assert!(r.missing_inputs > 0 && r.differing > r.racing, "{r:?}");
     println!("{r:?}");
+
+    // The learned map around robot 0 (`monitor.map_hz` 1): at most one grid per second of
+    // the run, and each grid's cells equal the GP of the newest snapshot logged before the
+    // grid's stamp, evaluated directly (its own posterior and barrier) for robot 0's control
+    // point in the `/robots` message of that stamp.
+    let maps: Vec<Grid> = rec.topic(topics::MAP).map(|m| m.proto().unwrap()).collect();
+    assert!(
+        !maps.is_empty() && maps.len() as f64 <= duration_s + 2.0,
+        "{} maps",
+        maps.len()
+    );
+    let models: Vec<(u64, dcm_record::snapshot::SnapshotRecord)> = rec
+        .topic(topics::MODEL)
+        .map(|m| (m.log_time, dcm_record::snapshot::decode(&m.data).unwrap()))
+        .collect();
+    let eps = site.scenario.data.eps;
+    let d = dcm_core::unicycle::DriveParams::default().projection;
+    for g in [&maps[0], &maps[maps.len() / 2], &maps[maps.len() - 1]] {
+        let t = g.timestamp.unwrap().total_nanos();
+        let poses: PosesInFrame = rec
+            .topic(topics::ROBOTS)
+            .find(|m| m.log_time == t)
+            .expect("the poses the map used")
+            .proto()
+            .unwrap();
+        let p = &poses.poses[0];
+        let (pos, q) = (p.position.unwrap(), p.orientation.unwrap());
+        let theta = 2.0 * q.z.atan2(q.w);
+        let robot = [pos.x + d * theta.cos(), pos.y + d * theta.sin()];
+        let s = &models.iter().rev().find(|(lt, _)| *lt <= t).unwrap().1;
+        let gp = dcm_core::gp_view::PackedGp {
+            x: &s.x,
+            alpha: &s.alpha,
+            chol: &s.chol,
+            sigma_f: s.sigma_f,
+            length: s.length,
+        };
+        let form = match s.lcb {
+            None => dcm_core::link::BarrierForm::Paper,
+            Some((beta, margin)) => dcm_core::link::BarrierForm::Lcb { beta, margin },
+        };
+        let cols = g.column_count as usize;
+        let rows = g.data.len() / g.row_stride as usize;
+        let origin = g.pose.unwrap().position.unwrap();
+        let cell = g.cell_size.unwrap().x;
+        for (c, r) in [(0, 0), (cols / 2, rows / 2), (cols - 1, rows - 1)] {
+            let x = [
+                origin.x + (c as f64 + 0.5) * cell,
+                origin.y + (r as f64 + 0.5) * cell,
+            ];
+            let qs = [
+                [x[0], x[1], robot[0], robot[1]],
+                [robot[0], robot[1], x[0], x[1]],
+            ];
+            let mut post = [dcm_core::gp::Posterior::default(); 2];
+            gp.posterior_batch(&qs, &mut vec![0.0; gp.scratch_len(2)], &mut post);
+            let h = dcm_core::link::form_barrier(&form, &post[0])
+                .0
+                .min(dcm_core::link::form_barrier(&form, &post[1]).0);
+            let (m, hh) = dcm_monitor::map::cell_values(g, c, r).unwrap();
+            let close = |a: f32, b: f64| (f64::from(a) - b).abs() <= 1e-4 * b.abs().max(1.0);
+            assert!(
+                close(m, post[0].mean + eps),
+                "cell {c},{r}: r_mean {m} vs {}",
+                post[0].mean + eps
+            );
+            assert!(close(hh, h), "cell {c},{r}: h {hh} vs {h}");
+        }
+    }
 
     // The whole file in log-time order (one writer).
     let mut prev = 0;

@@ -135,3 +135,87 @@ impl Drop for Reap {
         }
     }
 }
+
+/// A free TCP port on loopback (bound and released).
+#[allow(dead_code)]
+pub fn free_tcp_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .unwrap()
+}
+
+/// A Foxglove WebSocket client of the live view on `port`: subscribes to `/robots` and returns
+/// its messages (log time, poses) until `want` of them hold `n` robots or `timeout` passes.
+/// Checks that the live view carries no model snapshots.
+#[allow(dead_code)]
+pub fn live_poses(
+    port: u16,
+    n: usize,
+    want: usize,
+    timeout: std::time::Duration,
+) -> Vec<(u64, dcm_record::foxglove::messages::PosesInFrame)> {
+    use dcm_record::foxglove::Decode;
+    use dcm_record::foxglove::messages::PosesInFrame;
+    use dcm_record::topics;
+    use tungstenite::client::IntoClientRequest;
+    use tungstenite::{Message, http::HeaderValue};
+    let t0 = std::time::Instant::now();
+    let mut ws = loop {
+        let mut req = format!("ws://127.0.0.1:{port}")
+            .into_client_request()
+            .unwrap();
+        req.headers_mut().insert(
+            "Sec-WebSocket-Protocol",
+            HeaderValue::from_static("foxglove.sdk.v1"),
+        );
+        match tungstenite::connect(req) {
+            Ok((ws, _)) => break ws,
+            Err(_) if t0.elapsed() < timeout => {
+                std::thread::sleep(std::time::Duration::from_millis(100))
+            }
+            Err(e) => panic!("no live view on port {port}: {e}"),
+        }
+    };
+    let mut robots_channel = None;
+    let mut out = vec![];
+    while out
+        .iter()
+        .filter(|(_, p): &&(u64, PosesInFrame)| p.poses.len() == n)
+        .count()
+        < want
+        && t0.elapsed() < timeout
+    {
+        match ws.read().unwrap() {
+            Message::Text(t) => {
+                let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                if v["op"] == "advertise" {
+                    for ch in v["channels"].as_array().unwrap() {
+                        assert_ne!(
+                            ch["topic"],
+                            topics::MODEL,
+                            "the live view carries no snapshots"
+                        );
+                        if ch["topic"] == topics::ROBOTS {
+                            assert_eq!(ch["schemaName"], "foxglove.PosesInFrame");
+                            robots_channel = ch["id"].as_u64();
+                        }
+                    }
+                    if let Some(id) = robots_channel {
+                        let sub = format!(
+                            r#"{{"op":"subscribe","subscriptions":[{{"id":7,"channelId":{id}}}]}}"#
+                        );
+                        ws.send(Message::Text(sub.into())).unwrap();
+                    }
+                }
+            }
+            Message::Binary(b) if b.first() == Some(&1) && b.len() >= 13 => {
+                assert_eq!(u32::from_le_bytes(b[1..5].try_into().unwrap()), 7);
+                let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                out.push((t, PosesInFrame::decode(&b[13..]).unwrap()));
+            }
+            _ => {}
+        }
+    }
+    out
+}

@@ -21,6 +21,7 @@
 
 use crate::gp::{GpInput, Posterior, dist2};
 use crate::gp_view::PackedGp;
+use crate::kmath;
 use crate::link::{BarrierForm, LinkEval, LinkModel, LinkQuery, barrier_eval, link_input};
 use crate::prior::PriorMean;
 use faer::linalg::triangular_solve::{
@@ -52,6 +53,8 @@ pub enum DenseError {
 #[derive(Clone)]
 pub struct DenseGp {
     x: Vec<GpInput>,
+    /// The inputs by coordinate (`xt[d][i] = x[i][d]`): contiguous lanes for the mean.
+    xt: [Vec<f64>; 4],
     alpha: Vec<f64>,
     y: Vec<f64>,
     noise: Vec<f64>,
@@ -79,6 +82,7 @@ impl DenseGp {
         let b = max_batch.max(1);
         Self {
             x: Vec::with_capacity(max_points),
+            xt: std::array::from_fn(|_| Vec::with_capacity(max_points)),
             alpha: Vec::with_capacity(max_points),
             y: vec![0.0; max_points],
             noise: vec![0.0; max_points],
@@ -132,6 +136,10 @@ impl DenseGp {
         self.inv_l2 = 1.0 / (gp.length * gp.length);
         self.x.clear();
         self.x.extend_from_slice(gp.x);
+        for (d, col) in self.xt.iter_mut().enumerate() {
+            col.clear();
+            col.extend(gp.x.iter().map(|p| p[d]));
+        }
         self.alpha.clear();
         self.alpha.extend_from_slice(gp.alpha);
         for i in 0..q {
@@ -350,7 +358,49 @@ impl DenseGp {
     /// `inv_l2` = 1 / l^2) on the same points, labels and noise: the fine-structure
     /// component of [`LocalParams::rough_sigma`] uses its variance and gradient.
     pub fn local_with(&self, xs: &GpInput, idx: &[usize], sf2: f64, inv_l2: f64) -> Posterior {
-        let kern = |a: &GpInput, b: &GpInput| sf2 * (-0.5 * dist2(a, b) * inv_l2).exp();
+        #[cfg(target_arch = "x86_64")]
+        if kmath::has_avx2() {
+            // SAFETY: the CPU has AVX2 (checked at run time just above).
+            return unsafe { self.local_avx2::<true>(xs, idx, sf2, inv_l2) };
+        }
+        self.local_impl::<true>(xs, idx, sf2, inv_l2)
+    }
+
+    /// [`DenseGp::local_with`]'s variance and its gradient only (mean and dmean left 0).
+    fn local_var(&self, xs: &GpInput, idx: &[usize]) -> Posterior {
+        let (sf2, inv_l2) = (self.sf2, self.inv_l2);
+        #[cfg(target_arch = "x86_64")]
+        if kmath::has_avx2() {
+            // SAFETY: the CPU has AVX2 (checked at run time just above).
+            return unsafe { self.local_avx2::<false>(xs, idx, sf2, inv_l2) };
+        }
+        self.local_impl::<false>(xs, idx, sf2, inv_l2)
+    }
+
+    /// [`DenseGp::local_impl`] compiled for AVX2 (the same operations in the same order, so
+    /// the same numbers: no contraction into FMA, no reassociation).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn local_avx2<const MEAN: bool>(
+        &self,
+        xs: &GpInput,
+        idx: &[usize],
+        sf2: f64,
+        inv_l2: f64,
+    ) -> Posterior {
+        self.local_impl::<MEAN>(xs, idx, sf2, inv_l2)
+    }
+
+    /// The local GP (see [`DenseGp::local_with`]); without `MEAN` the labels' solves and the
+    /// mean are skipped.
+    #[inline(always)]
+    fn local_impl<const MEAN: bool>(
+        &self,
+        xs: &GpInput,
+        idx: &[usize],
+        sf2: f64,
+        inv_l2: f64,
+    ) -> Posterior {
         let m = idx.len().min(MAX_LOCAL);
         if m == 0 {
             return Posterior {
@@ -365,15 +415,35 @@ impl DenseGp {
         for (p, &i) in pts.iter_mut().zip(&idx[..m]) {
             *p = self.x[i];
         }
+        // Every kernel's exponent first (K_SS's strict lower triangle packed by columns, then
+        // k(S, x*)), then one vectorised pass of exp over them.
+        let mut e = [0.0f64; S * (S - 1) / 2 + S];
+        let mut t = 0;
+        for c in 0..m {
+            for r in c + 1..m {
+                e[t] = -0.5 * dist2(&pts[r], &pts[c]) * inv_l2;
+                t += 1;
+            }
+        }
+        let nk = t;
+        for p in &pts[..m] {
+            e[t] = -0.5 * dist2(p, xs) * inv_l2;
+            t += 1;
+        }
+        kmath::exp_in_place(&mut e[..t]);
         let mut a = [0.0f64; S * S];
         let mut k = [0.0f64; S];
         let mut w = [0.0f64; S];
+        let mut t = 0;
         for c in 0..m {
-            k[c] = kern(&pts[c], xs);
-            w[c] = self.y[idx[c]];
+            k[c] = sf2 * e[nk + c];
+            if MEAN {
+                w[c] = self.y[idx[c]];
+            }
             a[c * S + c] = sf2 + self.noise[idx[c]];
             for r in c + 1..m {
-                a[c * S + r] = kern(&pts[r], &pts[c]);
+                a[c * S + r] = sf2 * e[t];
+                t += 1;
             }
         }
         // Right-looking Cholesky in place (column axpys, contiguous and independent).
@@ -397,13 +467,20 @@ impl DenseGp {
         let mut v = k;
         for t in 0..m {
             let d = a[t * S + t];
-            w[t] /= d;
-            v[t] /= d;
-            let (wt, vt) = (w[t], v[t]);
             let col = &a[t * S + t + 1..t * S + m];
-            for ((wr, vr), l) in w[t + 1..m].iter_mut().zip(&mut v[t + 1..m]).zip(col) {
-                *wr -= l * wt;
-                *vr -= l * vt;
+            v[t] /= d;
+            let vt = v[t];
+            if MEAN {
+                w[t] /= d;
+                let wt = w[t];
+                for ((wr, vr), l) in w[t + 1..m].iter_mut().zip(&mut v[t + 1..m]).zip(col) {
+                    *wr -= l * wt;
+                    *vr -= l * vt;
+                }
+            } else {
+                for (vr, l) in v[t + 1..m].iter_mut().zip(col) {
+                    *vr -= l * vt;
+                }
             }
         }
         let ss: f64 = v[..m].iter().map(|x| x * x).sum();
@@ -411,13 +488,21 @@ impl DenseGp {
         let mut beta = v;
         for r in (0..m).rev() {
             let col = &a[r * S + r + 1..r * S + m];
-            let (mut sw, mut sb) = (w[r], beta[r]);
-            for ((l, wt), bt) in col.iter().zip(&w[r + 1..m]).zip(&beta[r + 1..m]) {
-                sw -= l * wt;
-                sb -= l * bt;
+            if MEAN {
+                let (mut sw, mut sb) = (w[r], beta[r]);
+                for ((l, wt), bt) in col.iter().zip(&w[r + 1..m]).zip(&beta[r + 1..m]) {
+                    sw -= l * wt;
+                    sb -= l * bt;
+                }
+                w[r] = sw / a[r * S + r];
+                beta[r] = sb / a[r * S + r];
+            } else {
+                let mut sb = beta[r];
+                for (l, bt) in col.iter().zip(&beta[r + 1..m]) {
+                    sb -= l * bt;
+                }
+                beta[r] = sb / a[r * S + r];
             }
-            w[r] = sw / a[r * S + r];
-            beta[r] = sb / a[r * S + r];
         }
         let mut p = Posterior {
             var: (sf2 - ss).max(0.0),
@@ -425,12 +510,18 @@ impl DenseGp {
         };
         for r in 0..m {
             let xr = &pts[r];
-            let wm = k[r] * w[r] * inv_l2;
             let wv = -2.0 * beta[r] * k[r] * inv_l2;
-            p.mean += k[r] * w[r];
-            for d in 0..4 {
-                p.dmean[d] += wm * (xr[d] - xs[d]);
-                p.dvar[d] += wv * (xr[d] - xs[d]);
+            if MEAN {
+                let wm = k[r] * w[r] * inv_l2;
+                p.mean += k[r] * w[r];
+                for d in 0..4 {
+                    p.dmean[d] += wm * (xr[d] - xs[d]);
+                    p.dvar[d] += wv * (xr[d] - xs[d]);
+                }
+            } else {
+                for d in 0..4 {
+                    p.dvar[d] += wv * (xr[d] - xs[d]);
+                }
             }
         }
         p
@@ -438,29 +529,82 @@ impl DenseGp {
 
     /// The posterior mean over the whole active set and its gradient (eq. h_mu, gp_derivate),
     /// mu = k(X, x*)^T alpha, O(Q), no solve, as a lower bound: the terms of points farther
-    /// than the kernel's cut-off (k <= sigma_f^2 e^-MEAN_CUTOFF) are not summed (no exp) and
-    /// their largest possible sum, sigma_f^2 e^-MEAN_CUTOFF sum |alpha_i|, is subtracted, so
+    /// than the kernel's cut-off (k <= sigma_f^2 e^-MEAN_CUTOFF) are not summed and their
+    /// largest possible sum, sigma_f^2 e^-MEAN_CUTOFF sum |alpha_i|, is subtracted, so
     /// the result is at most the exact mean and at most that much below it (3.5e-10
-    /// sum |alpha_i| at sigma_f = 5 dB).
+    /// sum |alpha_i| at sigma_f = 5 dB). Summed in four interleaved lanes (SIMD), with
+    /// [`kmath::exp`].
     pub fn mean_lower_bound(&self, xs: &GpInput) -> (f64, [f64; 4]) {
-        let mut mean = 0.0;
-        let mut tail = 0.0;
-        let mut dmean = [0.0; 4];
+        #[cfg(target_arch = "x86_64")]
+        if kmath::has_avx2() {
+            // SAFETY: the CPU has AVX2 (checked at run time just above).
+            return unsafe { self.mean_avx2(xs) };
+        }
+        self.mean_impl(xs)
+    }
+
+    /// [`DenseGp::mean_impl`] compiled for AVX2 (the same numbers).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn mean_avx2(&self, xs: &GpInput) -> (f64, [f64; 4]) {
+        self.mean_impl(xs)
+    }
+
+    #[inline(always)]
+    fn mean_impl(&self, xs: &GpInput) -> (f64, [f64; 4]) {
+        // Blocks of B points: the exponents, one vectorised pass of exp, then the sums in
+        // L interleaved lanes.
+        const L: usize = 4;
+        const B: usize = 128;
+        let q = self.q;
         let cut = 2.0 * MEAN_CUTOFF / self.inv_l2;
-        for (xi, a) in self.x[..self.q].iter().zip(&self.alpha[..self.q]) {
-            let d2 = dist2(xi, xs);
-            if d2 > cut {
-                tail += a.abs();
-                continue;
+        let (sf2, inv_l2) = (self.sf2, self.inv_l2);
+        let mut mean = [0.0f64; L];
+        let mut tail = [0.0f64; L];
+        let mut dm = [[0.0f64; L]; 4];
+        let mut d2 = [0.0f64; B];
+        let mut e = [0.0f64; B];
+        let mut dx = [[0.0f64; B]; 4];
+        let mut al = [0.0f64; B];
+        for s in (0..q).step_by(B) {
+            let n = B.min(q - s);
+            // A block's tail is padded with zero-weight points outside the cut.
+            let padded = n.div_ceil(L) * L;
+            for (dd, col) in dx.iter_mut().enumerate() {
+                for (o, v) in col[..n].iter_mut().zip(&self.xt[dd][s..s + n]) {
+                    *o = v - xs[dd];
+                }
+                col[n..padded].fill(0.0);
             }
-            let ka = a * self.sf2 * (-0.5 * d2 * self.inv_l2).exp();
-            mean += ka;
-            let w = ka * self.inv_l2;
-            for d in 0..4 {
-                dmean[d] += w * (xi[d] - xs[d]);
+            al[..n].copy_from_slice(&self.alpha[s..s + n]);
+            al[n..padded].fill(0.0);
+            for i in 0..n {
+                d2[i] = dx[0][i] * dx[0][i]
+                    + dx[1][i] * dx[1][i]
+                    + dx[2][i] * dx[2][i]
+                    + dx[3][i] * dx[3][i];
+                e[i] = -0.5 * d2[i] * inv_l2;
+            }
+            d2[n..padded].fill(f64::INFINITY);
+            kmath::exp_in_place(&mut e[..padded]);
+            for c in (0..padded).step_by(L) {
+                for l in 0..L {
+                    let i = c + l;
+                    let inside = d2[i] <= cut;
+                    let a = al[i];
+                    let ka = if inside { a * sf2 * e[i] } else { 0.0 };
+                    tail[l] += if inside { 0.0 } else { a.abs() };
+                    mean[l] += ka;
+                    let w = ka * inv_l2;
+                    for dd in 0..4 {
+                        dm[dd][l] += w * dx[dd][i];
+                    }
+                }
             }
         }
-        (mean - tail * self.sf2 * (-MEAN_CUTOFF).exp(), dmean)
+        let sum = |v: [f64; L]| (v[0] + v[1]) + (v[2] + v[3]);
+        let dmean = [sum(dm[0]), sum(dm[1]), sum(dm[2]), sum(dm[3])];
+        (sum(mean) - sum(tail) * sf2 * (-MEAN_CUTOFF).exp(), dmean)
     }
 
     /// A conservative posterior for the QP's connectivity rows: the mean over the whole
@@ -472,7 +616,7 @@ impl DenseGp {
     /// (its subset held fixed), so the rows are the CBF conditions of the barrier h_bound,
     /// whose safe set lies inside the exact one.
     pub fn bound(&self, xs: &GpInput, idx: &[usize]) -> Posterior {
-        let mut p = self.local(xs, idx);
+        let mut p = self.local_var(xs, idx);
         (p.mean, p.dmean) = self.mean_lower_bound(xs);
         p
     }
@@ -749,6 +893,303 @@ mod tests {
         let mut d = DenseGp::new(cap, batch);
         d.load(&view).unwrap();
         d
+    }
+
+    // The straightforward evaluations as they were before the vectorised ones (libm exp,
+    // one sum in point order): the oracle of the optimised code.
+    #[allow(clippy::needless_range_loop)]
+    fn ref_local_with(
+        g: &DenseGp,
+        xs: &GpInput,
+        idx: &[usize],
+        sf2: f64,
+        inv_l2: f64,
+    ) -> Posterior {
+        let kern = |a: &GpInput, b: &GpInput| sf2 * (-0.5 * dist2(a, b) * inv_l2).exp();
+        let m = idx.len().min(MAX_LOCAL);
+        if m == 0 {
+            return Posterior {
+                var: sf2,
+                ..Posterior::default()
+            };
+        }
+        const S: usize = MAX_LOCAL;
+        // The subset's inputs, K_SS (lower triangle, column-major: a[c * S + r], r >= c),
+        // k(S, x*) and the labels.
+        let mut pts = [[0.0f64; 4]; S];
+        for (p, &i) in pts.iter_mut().zip(&idx[..m]) {
+            *p = g.x[i];
+        }
+        let mut a = [0.0f64; S * S];
+        let mut k = [0.0f64; S];
+        let mut w = [0.0f64; S];
+        for c in 0..m {
+            k[c] = kern(&pts[c], xs);
+            w[c] = g.y[idx[c]];
+            a[c * S + c] = sf2 + g.noise[idx[c]];
+            for r in c + 1..m {
+                a[c * S + r] = kern(&pts[r], &pts[c]);
+            }
+        }
+        // Right-looking Cholesky in place (column axpys, contiguous and independent).
+        for j in 0..m {
+            let d = a[j * S + j].max(1e-12).sqrt();
+            a[j * S + j] = d;
+            for v in &mut a[j * S + j + 1..j * S + m] {
+                *v /= d;
+            }
+            let (head, tail) = a.split_at_mut((j + 1) * S);
+            let colj = &head[j * S..j * S + m];
+            for c in j + 1..m {
+                let l = colj[c];
+                let colc = &mut tail[(c - j - 1) * S + c..(c - j - 1) * S + m];
+                for (x, y) in colc.iter_mut().zip(&colj[c..m]) {
+                    *x -= l * y;
+                }
+            }
+        }
+        // Forward solves L z = y and L v = k together (column-oriented).
+        let mut v = k;
+        for t in 0..m {
+            let d = a[t * S + t];
+            w[t] /= d;
+            v[t] /= d;
+            let (wt, vt) = (w[t], v[t]);
+            let col = &a[t * S + t + 1..t * S + m];
+            for ((wr, vr), l) in w[t + 1..m].iter_mut().zip(&mut v[t + 1..m]).zip(col) {
+                *wr -= l * wt;
+                *vr -= l * vt;
+            }
+        }
+        let ss: f64 = v[..m].iter().map(|x| x * x).sum();
+        // Backward solves L^T w = z (w = K_SS^{-1} y) and L^T beta = v (beta = K_SS^{-1} k).
+        let mut beta = v;
+        for r in (0..m).rev() {
+            let col = &a[r * S + r + 1..r * S + m];
+            let (mut sw, mut sb) = (w[r], beta[r]);
+            for ((l, wt), bt) in col.iter().zip(&w[r + 1..m]).zip(&beta[r + 1..m]) {
+                sw -= l * wt;
+                sb -= l * bt;
+            }
+            w[r] = sw / a[r * S + r];
+            beta[r] = sb / a[r * S + r];
+        }
+        let mut p = Posterior {
+            var: (sf2 - ss).max(0.0),
+            ..Posterior::default()
+        };
+        for r in 0..m {
+            let xr = &pts[r];
+            let wm = k[r] * w[r] * inv_l2;
+            let wv = -2.0 * beta[r] * k[r] * inv_l2;
+            p.mean += k[r] * w[r];
+            for d in 0..4 {
+                p.dmean[d] += wm * (xr[d] - xs[d]);
+                p.dvar[d] += wv * (xr[d] - xs[d]);
+            }
+        }
+        p
+    }
+
+    fn ref_mean_lower_bound(g: &DenseGp, xs: &GpInput) -> (f64, [f64; 4]) {
+        let mut mean = 0.0;
+        let mut tail = 0.0;
+        let mut dmean = [0.0; 4];
+        let cut = 2.0 * MEAN_CUTOFF / g.inv_l2;
+        for (xi, a) in g.x[..g.q].iter().zip(&g.alpha[..g.q]) {
+            let d2 = dist2(xi, xs);
+            if d2 > cut {
+                tail += a.abs();
+                continue;
+            }
+            let ka = a * g.sf2 * (-0.5 * d2 * g.inv_l2).exp();
+            mean += ka;
+            let w = ka * g.inv_l2;
+            for d in 0..4 {
+                dmean[d] += w * (xi[d] - xs[d]);
+            }
+        }
+        (mean - tail * g.sf2 * (-MEAN_CUTOFF).exp(), dmean)
+    }
+
+    /// The rows' bound and the ranking from the straightforward evaluations.
+    struct Reference(DenseGpLinkModel);
+
+    impl LinkModel for Reference {
+        fn eval(&mut self, queries: &[LinkQuery], out: &mut [LinkEval]) {
+            let m = &self.0;
+            let mut idx = [0usize; MAX_LOCAL];
+            for (q, o) in queries.iter().zip(out.iter_mut()) {
+                let xs = link_input(q.tx, q.rx);
+                let len =
+                    m.gp.nearest(&xs, m.local.row_points, f64::INFINITY, &mut idx);
+                let mut p = ref_local_with(&m.gp, &xs, &idx[..len], m.gp.sf2, m.gp.inv_l2);
+                (p.mean, p.dmean) = ref_mean_lower_bound(&m.gp, &xs);
+                *o = barrier_eval(&m.form, &m.prior, q, &p);
+            }
+        }
+
+        fn eval_ranking(&mut self, queries: &[LinkQuery], out: &mut [LinkEval]) {
+            let m = &self.0;
+            let mut idx = [0usize; MAX_LOCAL];
+            for (q, o) in queries.iter().zip(out.iter_mut()) {
+                let xs = link_input(q.tx, q.rx);
+                let len = m.gp.nearest(
+                    &xs,
+                    m.local.ranking_points,
+                    m.local.ranking_radius,
+                    &mut idx,
+                );
+                let p = ref_local_with(&m.gp, &xs, &idx[..len], m.gp.sf2, m.gp.inv_l2);
+                *o = barrier_eval(&m.form, &m.prior, q, &p);
+            }
+        }
+
+        fn ranking_is_exact(&self) -> bool {
+            false
+        }
+    }
+
+    fn close(a: f64, b: f64, tol: f64) -> bool {
+        (a - b).abs() <= tol * (1.0 + a.abs().max(b.abs()))
+    }
+
+    #[test]
+    fn the_vectorised_evaluations_equal_the_straightforward_ones() {
+        // Random GPs (several sizes, not multiples of the SIMD blocks), random queries, every
+        // subset size: the local GP (mean, variance, gradients), its variance-only form and the
+        // O(Q) mean equal the straightforward code to rounding.
+        let mut rng = ChaCha8Rng::seed_from_u64(31);
+        let mut idx = [0usize; MAX_LOCAL];
+        for (seed, q) in [(1u64, 1usize), (2, 7), (3, 130), (4, 257), (5, 600)] {
+            let gp = filled(seed, q + q / 3, q);
+            let dense = dense_of(&gp, q, 8);
+            for t in 0..100 {
+                let xs = if t % 5 == 0 {
+                    gp.inputs()[t % gp.len()]
+                } else {
+                    random_input(&mut rng)
+                };
+                let m = 1 + t % MAX_LOCAL;
+                let len = dense.nearest(&xs, m, f64::INFINITY, &mut idx);
+                let (sf2, il2) = if t % 3 == 0 {
+                    (4.0, 1.0 / 0.07f64.powi(2))
+                } else {
+                    (dense.sf2, dense.inv_l2)
+                };
+                let a = dense.local_with(&xs, &idx[..len], sf2, il2);
+                let b = ref_local_with(&dense, &xs, &idx[..len], sf2, il2);
+                assert!(close(a.mean, b.mean, 1e-12), "{} vs {}", a.mean, b.mean);
+                assert!(close(a.var, b.var, 1e-12), "{} vs {}", a.var, b.var);
+                for d in 0..4 {
+                    assert!(close(a.dmean[d], b.dmean[d], 1e-12));
+                    assert!(close(a.dvar[d], b.dvar[d], 1e-12));
+                }
+                let v = dense.local_var(&xs, &idx[..len]);
+                let full = dense.local(&xs, &idx[..len]);
+                assert_eq!((v.var, v.dvar), (full.var, full.dvar));
+                let (ma, da) = dense.mean_lower_bound(&xs);
+                let (mb, db) = ref_mean_lower_bound(&dense, &xs);
+                let scale: f64 =
+                    dense.alpha[..dense.q].iter().map(|a| a.abs()).sum::<f64>() * dense.sf2;
+                assert!((ma - mb).abs() <= 1e-13 * (1.0 + scale), "{ma} vs {mb}");
+                for d in 0..4 {
+                    assert!((da[d] - db[d]).abs() <= 1e-13 * (1.0 + scale * dense.inv_l2 * 4.0));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_planner_chooses_the_same_trees_and_rows_as_with_the_straightforward_model() {
+        // The deployed planner over moving random teams, with the optimised model and with
+        // the straightforward one: the same trees (edges), the same rows to rounding, the same
+        // controls.
+        use crate::step::{ControlParams, StepPlanner, StepReport, goal_seeking};
+        let mut rng = ChaCha8Rng::seed_from_u64(77);
+        let form = BarrierForm::Lcb {
+            beta: 2.0,
+            margin: 0.5,
+        };
+        let (mut tree_edges, mut conn_rows) = (0, 0);
+        for trial in 0..4 {
+            // Labels 6 dB higher than `filled`'s: some links are certified, some not.
+            let mut gp = OnlineGp::new(
+                GpParams {
+                    budget: 400,
+                    ..GpParams::default()
+                },
+                8,
+            )
+            .unwrap();
+            for _ in 0..500 {
+                let x = random_input(&mut rng);
+                gp.add(x, 6.0 + x[0] - x[3] + rng.random_range(-1.0..1.0))
+                    .unwrap();
+            }
+            let n = 6 + 2 * trial as usize;
+            let mut fast = DenseGpLinkModel::new(form, 400, 8).with_evaluation(LocalParams {
+                ranking_points: 32,
+                ranking_radius: 10.0,
+                ..LocalParams::default()
+            });
+            fast.gp = dense_of(&gp, 400, 8);
+            let mut slow = Reference(fast.clone());
+            let mut x: Vec<crate::Vec2> = (0..n)
+                .map(|_| crate::Vec2::new(rng.random_range(0.0..2.0), rng.random_range(0.0..2.0)))
+                .collect();
+            let goals: Vec<crate::Vec2> = (0..n)
+                .map(|_| crate::Vec2::new(rng.random_range(-1.0..3.0), rng.random_range(-1.0..3.0)))
+                .collect();
+            // Half the pairs measured (candidates whatever their class).
+            let measured: Vec<bool> = (0..n * n).map(|k| k % 2 == 0).collect();
+            let mut p = ControlParams {
+                candidate_range: f64::INFINITY,
+                ranking_budget: 8,
+                ..ControlParams::default()
+            };
+            p.qp.time_limit = 10.0;
+            let (mut a, mut b) = (StepPlanner::new(n), StepPlanner::new(n));
+            let (mut ua, mut ub) = (vec![crate::Vec2::zeros(); n], vec![crate::Vec2::zeros(); n]);
+            let (mut ra, mut rb) = (StepReport::default(), StepReport::default());
+            for _ in 0..25 {
+                let u_ref: Vec<crate::Vec2> = x
+                    .iter()
+                    .zip(&goals)
+                    .map(|(xi, g)| goal_seeking(*xi, *g, 1.0, p.alpha))
+                    .collect();
+                a.step(&mut fast, &x, &u_ref, &measured, &[], &p, &mut ua, &mut ra);
+                b.step(&mut slow, &x, &u_ref, &measured, &[], &p, &mut ub, &mut rb);
+                tree_edges += ra.tree.len();
+                conn_rows += a
+                    .rows()
+                    .iter()
+                    .filter(|r| r.kind == crate::cbf::RowKind::Connectivity)
+                    .count();
+                assert_eq!(ra.tree.len(), rb.tree.len());
+                for (ea, eb) in ra.tree.iter().zip(&rb.tree) {
+                    assert_eq!((ea.a, ea.b), (eb.a, eb.b));
+                    assert!(close(ea.w, eb.w, 1e-9));
+                }
+                assert_eq!(a.rows().len(), b.rows().len());
+                for (r, s) in a.rows().iter().zip(b.rows()) {
+                    assert_eq!((r.kind, r.i, r.j), (s.kind, s.i, s.j));
+                    assert!(close(r.rhs, s.rhs, 1e-10));
+                    assert!((r.a_i - s.a_i).norm() < 1e-10 && (r.a_j - s.a_j).norm() < 1e-10);
+                }
+                for (u, v) in ua.iter().zip(&ub) {
+                    assert!((u - v).norm() < 1e-6);
+                }
+                for (xi, ui) in x.iter_mut().zip(&ua) {
+                    *xi += 0.05 * ui;
+                }
+            }
+        }
+        // The comparison is not vacuous: trees were chosen and their rows built.
+        assert!(
+            tree_edges > 100 && conn_rows > 100,
+            "{tree_edges} {conn_rows}"
+        );
     }
 
     #[test]

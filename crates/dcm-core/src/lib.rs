@@ -5,6 +5,7 @@
 //! - [`gp`]: the online GP over R^4 with a bounded active set and incremental Cholesky (faer);
 //! - [`gp_view`]: a published, packed snapshot (validation, in-place posterior);
 //! - [`gp_dense`]: the controller's layout of a snapshot: blocked exact posterior, local GPs;
+//! - [`kmath`]: a vectorisable exp and the AVX2 dispatch of the link evaluations;
 //! - [`link`]: the barrier h_ij of one directed link, for DCM (GP) and MCCST (disc);
 //! - [`prior`]: the GP's prior mean (zero as in the paper, or a fitted path-loss law);
 //! - [`data`]: the data rule (R >= psi, label R - eps);
@@ -28,6 +29,7 @@ pub mod gp;
 pub mod gp_dense;
 pub mod gp_view;
 pub mod graph;
+pub mod kmath;
 pub mod link;
 pub mod local_hold;
 pub mod policy;

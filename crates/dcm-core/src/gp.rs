@@ -311,12 +311,17 @@ impl OnlineGp {
         }
         // Shift: new (i, j) <- old (o(i), o(j)), o(i) = i + (i >= k). Increasing order never
         // overwrites an entry that is still to be read.
+        // Column by column (the same moves as the element loop in the tests' oracle):
+        // left of k, rows k+1.. move up one row in place; from k on, column j+1's rows j+1..
+        // become column j's rows j.. (through the scratch column).
         for j in 0..q - 1 {
-            let oj = if j >= k { j + 1 } else { j };
-            let start = j.max(k);
-            for i in start..q - 1 {
-                let oi = i + 1;
-                self.l[(i, j)] = self.l[(oi, oj)];
+            if j < k {
+                self.l.col_as_slice_mut(j)[..q].copy_within(k + 1..q, k);
+            } else {
+                let len = q - 1 - j;
+                let tmp = &mut self.col.col_as_slice_mut(0)[..len];
+                tmp.copy_from_slice(&self.l.col_as_slice(j + 1)[j + 1..q]);
+                self.l.col_as_slice_mut(j)[j..q - 1].copy_from_slice(tmp);
             }
         }
         for j in 0..q {
@@ -569,6 +574,50 @@ mod tests {
             let (m, v) = exact(&gp, &xs);
             assert!((p.mean - m).abs() < 1e-8, "{} {}", p.mean, m);
             assert!((p.var - v).abs() < 1e-8, "{} {}", p.var, v);
+        }
+    }
+
+    #[test]
+    fn removing_any_point_leaves_the_factor_of_the_others() {
+        // Oracle: L L^T = K + diag(noise) of the remaining points, built afresh, and the
+        // upper triangle zero; first, middle and last positions.
+        let mut rng = ChaCha8Rng::seed_from_u64(19);
+        for k in [0usize, 1, 7, 13, 18, 19] {
+            let params = GpParams {
+                budget: 30,
+                merge_radius: 0.0,
+                ..GpParams::default()
+            };
+            let mut gp = OnlineGp::new(params, 8).unwrap();
+            for _ in 0..20 {
+                let x = rand_input(&mut rng);
+                gp.add(x, x[1] - x[3] + rng.random_range(-1.0..1.0))
+                    .unwrap();
+            }
+            let before: Vec<GpInput> = gp.inputs().to_vec();
+            gp.remove(k).unwrap();
+            let q = gp.len();
+            assert_eq!(q, 19);
+            let mut left = before.clone();
+            left.remove(k);
+            assert_eq!(gp.inputs(), &left[..]);
+            let l = gp.cholesky();
+            for i in 0..q {
+                for j in 0..q {
+                    let mut s = 0.0;
+                    for t in 0..q {
+                        s += l[(i, t)] * l[(j, t)];
+                    }
+                    let mut kij = gp.kernel(&left[i], &left[j]);
+                    if i == j {
+                        kij += gp.point_noise(i);
+                    }
+                    assert!((s - kij).abs() < 1e-9, "k {k} ({i},{j}) {s} vs {kij}");
+                    if j > i {
+                        assert_eq!(l[(i, j)], 0.0);
+                    }
+                }
+            }
         }
     }
 

@@ -47,7 +47,7 @@ pub fn scenario_toml(s: &Scenario, name: &str, robots: &[RobotSpec]) -> String {
          hold_task_while_uncertified = {}\nhold_band = {:?}\nhold_local = {}\ncommit_tree = {}\ncut_backup = {}\n\
          ranking_budget = {}\nretrace = {}\nstart_contract_gain = {:?}\n\
          retrace_hold_start = {}\nretrace_spacing = {:?}\nretrace_capacity = {}\n\
-         retrace_gain = {:?}\n\n",
+         retrace_gain = {:?}\nresidual_window = {:?}\n\n",
         c.gamma,
         c.alpha,
         c.r_s,
@@ -67,7 +67,8 @@ pub fn scenario_toml(s: &Scenario, name: &str, robots: &[RobotSpec]) -> String {
         c.retrace_hold_start,
         c.retrace_spacing,
         c.retrace_capacity,
-        c.retrace_gain
+        c.retrace_gain,
+        c.residual_window
     ));
     t.push_str(&format!(
         "[control.qp]\nmax_iter = {}\ntime_limit = {:?}\ntol = {:?}\nslack_penalty = {:?}\naccept_violation = {:?}\n\n",

@@ -120,8 +120,8 @@ mod tests {
             let x = f64::from(k) * std::f64::consts::LN_2 * 0.5;
             if (MIN_ARG..=MAX_ARG).contains(&x) {
                 check(x);
-                check(f64::from_bits(x.to_bits() + 1));
-                check(f64::from_bits(x.to_bits() - 1));
+                check(x.next_up());
+                check(x.next_down());
             }
         }
         check(0.0);

@@ -39,7 +39,8 @@ fn shipped_merge_radius_is_below_the_noise_floor() {
         let s = Scenario::load(&root.join(name)).unwrap();
         let p = s.gp;
         let sf2 = p.sigma_f * p.sigma_f;
-        let interp = sf2 * (1.0 - (-(p.merge_radius * p.merge_radius) / (p.length * p.length)).exp());
+        let interp =
+            sf2 * (1.0 - (-(p.merge_radius * p.merge_radius) / (p.length * p.length)).exp());
         let floor = p.noise_var / f64::from(p.count_cap);
         assert!(
             interp <= floor,

@@ -39,7 +39,7 @@ impl ModelSubscriber {
         let name = node.service_name(ModelSnapshot::SERVICE)?;
         let qos = &ModelSnapshot::QOS;
         let service = open_pubsub::<ModelSnapshot>(node.node(), &name, qos, node.retry())?;
-        let subscriber = create_subscriber(node.node(), &service, qos, node.retry())?;
+        let subscriber = create_subscriber(node.node(), &service, qos.buffer_size, node.retry())?;
         Ok(Self {
             subscriber,
             _service: service,

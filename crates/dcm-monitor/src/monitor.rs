@@ -83,6 +83,9 @@ pub struct Counters {
     pub write_errors: u64,
     /// Status ticks missing between two received ones (the monitor fell behind).
     pub status_gaps: u64,
+    /// States messages missing between two received ones (sequence numbers skipped: the
+    /// monitor fell behind by more than its queue, `Qos::RECORDER_QUEUE`).
+    pub states_gaps: u64,
     /// `/dcm/map` grids written.
     pub maps: u64,
 }
@@ -127,6 +130,7 @@ pub struct Monitor {
     model_seq: Option<u64>,
     tasks_seq: Option<u64>,
     last_tick: Option<u64>,
+    last_states_seq: Option<u64>,
     outcome: Option<u32>,
     held: bool,
     buf: Vec<u8>,
@@ -265,6 +269,7 @@ impl Monitor {
             model_seq: None,
             tasks_seq: None,
             last_tick: None,
+            last_states_seq: None,
             outcome: None,
             held: false,
             buf: vec![],
@@ -315,6 +320,12 @@ impl Monitor {
     /// robots flagged ALIVE with a finite pose).
     pub fn states(&mut self, msg: &States) {
         self.counters.states += 1;
+        if let Some(last) = self.last_states_seq
+            && msg.seq > last + 1
+        {
+            self.counters.states_gaps += msg.seq - last - 1;
+        }
+        self.last_states_seq = Some(msg.seq);
         let t = self.now();
         let mut poses = Vec::with_capacity(msg.robots.len());
         for r in &msg.robots {
@@ -697,8 +708,8 @@ impl Monitor {
         self.log(
             Level::Info,
             &format!(
-                "stopping: {} states, {} RSSI batches, {} commands, {} status ({} ticks missed), {} models, {} task places, {} invalid, {} write errors",
-                c.states, c.rssi, c.commands, c.status, c.status_gaps, c.models, c.tasks, c.invalid, c.write_errors
+                "stopping: {} states ({} missed), {} RSSI batches, {} commands, {} status ({} ticks missed), {} models, {} task places, {} invalid, {} write errors",
+                c.states, c.states_gaps, c.rssi, c.commands, c.status, c.status_gaps, c.models, c.tasks, c.invalid, c.write_errors
             ),
         );
         Ok(self.rec.close()?)
@@ -754,8 +765,9 @@ pub fn run(
         if summary.due() {
             let c = mon.counters();
             tracing::info!(
-                "{} states, {} RSSI batches, {} commands, {} status ({} ticks missed), {} models, {} invalid",
+                "{} states ({} missed), {} RSSI batches, {} commands, {} status ({} ticks missed), {} models, {} invalid",
                 c.states,
+                c.states_gaps,
                 c.rssi,
                 c.commands,
                 c.status,

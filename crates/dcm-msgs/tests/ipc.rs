@@ -265,6 +265,44 @@ fn rejected_messages_are_counted_and_do_not_replace_the_good_one() {
     assert_eq!(latest.get().unwrap().header.seq, 1);
 }
 
+/// A recorder's `Inbox` on a "newest value" service keeps every sample it was too slow for (up
+/// to its queue), in order, while the control path's `Latest` on the same service sees only
+/// its queue of 2 (the newest wins).
+#[test]
+fn inbox_on_states_keeps_a_second_of_samples_latest_keeps_two() {
+    let n = node("recorder");
+    let mut out = n.outbox::<RobotStates>().unwrap();
+    let mut latest = n.latest::<RobotStates>().unwrap();
+    let mut inbox = n.inbox::<RobotStates>().unwrap();
+    let sent = 50u16;
+    assert!(usize::from(sent) <= Qos::STATES.inbox_buffer_size);
+    for k in 0..sent {
+        out.publish_in_place(|m| m.push(robot(k, f64::from(k))))
+            .unwrap();
+    }
+    let mut seqs = Vec::new();
+    let stats = inbox.drain(1000, |m| seqs.push(m.header.seq)).unwrap();
+    assert_eq!(stats.accepted, u64::from(sent));
+    assert_eq!(seqs, (1..=u64::from(sent)).collect::<Vec<_>>());
+    assert!(latest.poll().unwrap());
+    assert_eq!(latest.accepted(), Qos::STATES.buffer_size as u64);
+    assert_eq!(latest.get().unwrap().header.seq, u64::from(sent));
+    // Past its queue the inbox loses the oldest (safe overflow: the publisher never waits).
+    let more = Qos::STATES.inbox_buffer_size as u64 + 10;
+    for k in 0..more {
+        out.publish_in_place(|m| m.push(robot(0, k as f64)))
+            .unwrap();
+    }
+    let mut first = None;
+    let stats = inbox
+        .drain(1000, |m| {
+            first.get_or_insert(m.header.seq);
+        })
+        .unwrap();
+    assert_eq!(stats.accepted, Qos::STATES.inbox_buffer_size as u64);
+    assert_eq!(first, Some(u64::from(sent) + 11));
+}
+
 #[test]
 fn inbox_hands_over_every_batch_in_order() {
     let n = node("rssi");

@@ -139,7 +139,8 @@ impl DcmNode {
         qos: &Qos,
         wait: bool,
     ) -> Result<Latest<T>, MsgError> {
-        let (service, subscriber, listener) = self.receiver_parts::<T>(base, qos, wait)?;
+        let (service, subscriber, listener) =
+            self.receiver_parts::<T>(base, qos, qos.buffer_size, wait)?;
         Ok(Latest::new(service, subscriber, listener))
     }
 
@@ -150,7 +151,8 @@ impl DcmNode {
         qos: &Qos,
         wait: bool,
     ) -> Result<Inbox<T>, MsgError> {
-        let (service, subscriber, listener) = self.receiver_parts::<T>(base, qos, wait)?;
+        let (service, subscriber, listener) =
+            self.receiver_parts::<T>(base, qos, qos.inbox_buffer_size, wait)?;
         Ok(Inbox::new(service, subscriber, listener))
     }
 
@@ -159,6 +161,7 @@ impl DcmNode {
         &self,
         base: &str,
         qos: &Qos,
+        buffer: usize,
         wait: bool,
     ) -> Result<
         (
@@ -173,7 +176,7 @@ impl DcmNode {
     > {
         let name = self.service_name(base)?;
         let service = open_pubsub::<T>(&self.node, &name, qos, &self.retry)?;
-        let subscriber = create_subscriber(&self.node, &service, qos, &self.retry)?;
+        let subscriber = create_subscriber(&self.node, &service, buffer, &self.retry)?;
         let listener = if wait {
             let event = open_event(&self.node, &name, &self.retry)?;
             let listener = create_listener(&self.node, &event, &self.retry)?;

@@ -29,7 +29,7 @@ pub fn open_pubsub<T: Message>(
             node.service_builder(name)
                 .publish_subscribe::<T>()
                 .enable_safe_overflow(qos.enable_safe_overflow)
-                .subscriber_max_buffer_size(qos.buffer_size)
+                .subscriber_max_buffer_size(qos.max_buffer_size())
                 .history_size(qos.history_size)
                 .subscriber_max_borrowed_samples(qos.subscriber_max_borrowed_samples)
                 .max_publishers(qos.max_publishers)
@@ -156,22 +156,19 @@ fn describe_node(state: &NodeState<ipc::Service>) -> String {
     }
 }
 
-/// Creates a subscriber with a queue of `qos.buffer_size` that requests the service's history.
+/// Creates a subscriber with a queue of `buffer` samples (`qos.buffer_size` for a
+/// [`crate::ports::Latest`], `qos.inbox_buffer_size` for an [`crate::ports::Inbox`]; at most
+/// the service's maximum) that requests the service's history.
 /// `ExceedsMaxSupportedSubscribers` is retried after dead-node cleanup.
 pub fn create_subscriber<T: Message>(
     node: &IpcNode,
     service: &PubSubService<T>,
-    qos: &Qos,
+    buffer: usize,
     retry: &Retry,
 ) -> Result<Sub<T>, MsgError> {
     retry.run(
         &format!("create {} subscriber", T::KIND),
-        || {
-            service
-                .subscriber_builder()
-                .buffer_size(qos.buffer_size)
-                .create()
-        },
+        || service.subscriber_builder().buffer_size(buffer).create(),
         |e| matches!(e, SubscriberCreateError::ExceedsMaxSupportedSubscribers),
         || {
             node.try_cleanup_dead_nodes();

@@ -16,8 +16,12 @@ use crate::types::{
 /// The iceoryx2 settings of one publish-subscribe service.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Qos {
-    /// Samples each subscriber's queue holds (also the service maximum).
+    /// Samples the queue of a [`crate::ports::Latest`] subscriber holds (newest wins).
     pub buffer_size: usize,
+    /// Samples the queue of an [`crate::ports::Inbox`] subscriber holds: a consumer that wants
+    /// every sample (the recorder, the gateway) gets this much slack for its own stalls before
+    /// safe overflow drops the oldest. The service's maximum is the larger of the two.
+    pub inbox_buffer_size: usize,
     /// Samples the publisher keeps for subscribers that connect later (0: none).
     pub history_size: usize,
     /// Samples one subscriber may hold at once. [`crate::ports::Latest`] needs 2: the one it
@@ -41,11 +45,17 @@ pub struct Qos {
 }
 
 impl Qos {
-    /// Settings for "the newest value is what matters" data: a small queue, the last value
-    /// handed to late subscribers.
+    /// The queue of an [`crate::ports::Inbox`] on the "newest value" services.
+    pub const RECORDER_QUEUE: usize = 64;
+
+    /// Settings for "the newest value is what matters" data: a small queue for the control
+    /// path, the last value handed to late subscribers; a recorder's [`crate::ports::Inbox`]
+    /// queues [`Self::RECORDER_QUEUE`] samples (1.3 s of states at 50 Hz, 3.2 s of status at
+    /// 20 Hz) so a monitor descheduled for a second loses nothing.
     pub const fn latest_value(max_publishers: usize, max_subscribers: usize) -> Self {
         Self {
             buffer_size: 2,
+            inbox_buffer_size: Self::RECORDER_QUEUE,
             history_size: 1,
             subscriber_max_borrowed_samples: 2,
             publisher_max_loaned_samples: 2,
@@ -72,6 +82,7 @@ impl Qos {
     /// 4 x (32 + 2) + 0 + 2 = 138 chunks of 64 kB, ~8.9 MB.
     pub const RSSI: Qos = Qos {
         buffer_size: 32,
+        inbox_buffer_size: 32,
         history_size: 0,
         subscriber_max_borrowed_samples: 2,
         publisher_max_loaned_samples: 2,
@@ -88,6 +99,7 @@ impl Qos {
     /// ~129 MB per publisher.
     pub const MODEL: Qos = Qos {
         buffer_size: 1,
+        inbox_buffer_size: 1,
         history_size: 1,
         subscriber_max_borrowed_samples: 2,
         publisher_max_loaned_samples: 1,
@@ -105,9 +117,18 @@ impl Qos {
     /// Controller status (control rate): newest wins, many monitors.
     pub const STATUS: Qos = Qos::latest_value(2, 8);
 
+    /// The service's maximum subscriber queue (what iceoryx2 sizes its memory for).
+    pub const fn max_buffer_size(&self) -> usize {
+        if self.inbox_buffer_size > self.buffer_size {
+            self.inbox_buffer_size
+        } else {
+            self.buffer_size
+        }
+    }
+
     /// Number of payload chunks iceoryx2 preallocates per publisher with these settings.
     pub const fn chunks_per_publisher(&self) -> usize {
-        self.max_subscribers * (self.buffer_size + self.subscriber_max_borrowed_samples)
+        self.max_subscribers * (self.max_buffer_size() + self.subscriber_max_borrowed_samples)
             + self.history_size
             + self.publisher_max_loaned_samples
     }
@@ -194,6 +215,27 @@ mod tests {
         assert!(bytes < 130_000_000, "{bytes}");
         // 4 x (32 + 2) + 0 + 2 = 138 chunks of 64_544 bytes.
         assert_eq!(Qos::RSSI.chunks_per_publisher(), 138);
+    }
+
+    #[test]
+    fn recorder_queues_fit_in_memory_and_latest_stays_small() {
+        // The control path's `Latest` queues stay at 2; an `Inbox` (the recorder) gets 64.
+        let sizes = [
+            (Qos::STATES, core::mem::size_of::<RobotStates>()),
+            (Qos::COMMANDS, core::mem::size_of::<WheelCommands>()),
+            (Qos::TASKS, core::mem::size_of::<TaskPlaces>()),
+            (Qos::STATUS, core::mem::size_of::<ControllerStatus>()),
+        ];
+        for (q, payload) in sizes {
+            assert_eq!(q.buffer_size, 2);
+            assert_eq!(q.inbox_buffer_size, Qos::RECORDER_QUEUE);
+            assert_eq!(q.max_buffer_size(), Qos::RECORDER_QUEUE);
+            let bytes = q.chunks_per_publisher() * payload;
+            assert!(bytes < 48_000_000, "{bytes} bytes per publisher");
+        }
+        for q in [Qos::RSSI, Qos::MODEL] {
+            assert_eq!(q.max_buffer_size(), q.buffer_size);
+        }
     }
 
     #[test]

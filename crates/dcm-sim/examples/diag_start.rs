@@ -1,6 +1,7 @@
 //! Re-runs sweep trials (team size, trial indices...) with DCM and prints, every 40 steps,
 //! the tree's weakest directed link: its h and its smooth-truth margin R - eps, and the
 //! weakest true margin of the start's best spanning tree (the maximin tree under the truth).
+//! Env: DCM_WORLD (a world folder), DCM_SCEN, DCM_TRUTH_BW, DCM_NEAREST, DCM_EVERY, DCM_FROM, DCM_TO.
 use dcm_world::scenario::Scenario;
 fn main() -> anyhow::Result<()> {
     let a: Vec<usize> = std::env::args()
@@ -8,7 +9,10 @@ fn main() -> anyhow::Result<()> {
         .filter_map(|s| s.parse().ok())
         .collect();
     let n = a[0];
-    let w = dcm_world::World::load(&dcm_world::default_world_dir())?;
+    let dir = std::env::var("DCM_WORLD")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|_| dcm_world::default_world_dir());
+    let w = dcm_world::World::load(&dir)?;
     let mut cfg = dcm_world::SmoothConfig::default();
     if let Ok(v) = std::env::var("DCM_TRUTH_BW") {
         let b: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
@@ -102,6 +106,22 @@ fn main() -> anyhow::Result<()> {
                         rec.u[e.b].norm(),
                         (rec.x[e.a] - rec.x[e.b]).norm()
                     ));
+                }
+            }
+            if let Some(k) = std::env::var("DCM_ROBOT")
+                .ok()
+                .and_then(|v| v.parse::<usize>().ok())
+            {
+                // Every tree edge at robot k, with both directions' h and truth.
+                for (e, (hab, hba)) in rec.report.tree.iter().zip(&rec.report.tree_h) {
+                    if e.a == k || e.b == k {
+                        let tab = truth.rssi(rec.x[e.a], rec.x[e.b]) - eps;
+                        let tba = truth.rssi(rec.x[e.b], rec.x[e.a]) - eps;
+                        weak.push_str(&format!(
+                            " <{}-{} h {:.2}/{:.2} t {:.2}/{:.2}>",
+                            e.a, e.b, hab, hba, tab, tba
+                        ));
+                    }
                 }
             }
             if std::env::var("DCM_WEAK").is_ok() {

@@ -29,7 +29,7 @@ use dcm_gateway::wire::{self, RemoteStatus, TaskAck, TaskRequest};
 use dcm_gateway::{key, session};
 use dcm_msgs::ports::DcmNode;
 use dcm_msgs::{ControllerStatus, Message, RobotStates, RssiBatch, TaskPlaces, monotonic_ns};
-use dcm_record::topics::{Reading, Readings, Tasks};
+use dcm_record::topics::{Readings, Tasks};
 use zenoh::Wait;
 
 #[derive(Parser)]
@@ -188,18 +188,7 @@ fn serve(
             let Ok(samples) = m.as_slice() else {
                 return;
             };
-            let msg = Readings {
-                t_ns: m.header().stamp_ns,
-                samples: samples
-                    .iter()
-                    .map(|s| Reading {
-                        tx: s.tx,
-                        rx: s.rx,
-                        rssi_db: f64::from(s.rssi_db),
-                        stamp_ns: s.stamp_ns,
-                    })
-                    .collect(),
-            };
+            let msg = Readings::from_samples(m.header().stamp_ns, samples);
             if let Ok(b) = serde_json::to_vec(&msg) {
                 let _ = readings_pub.put(b).wait();
             }

@@ -18,8 +18,7 @@ use dcm_msgs::{
 use dcm_record::foxglove::messages::log::Level;
 use dcm_record::scene::{self, RobotPose};
 use dcm_record::topics::{
-    self, Command, Commands, Reading, Readings, Setup, States, Status, Tasks, Tree, TreeEdge,
-    finite,
+    self, Command, Commands, Readings, Setup, States, Status, Tasks, Tree, TreeEdge, finite,
 };
 use dcm_record::{Compression, RecordOptions, Recorder, snapshot};
 
@@ -398,19 +397,7 @@ impl Monitor {
             self.counters.invalid += 1;
             return;
         };
-        let msg = Readings {
-            t_ns: m.header().stamp_ns,
-            samples: samples
-                .iter()
-                .map(|s| Reading {
-                    tx: s.tx,
-                    rx: s.rx,
-                    rssi_db: f64::from(s.rssi_db),
-                    stamp_ns: s.stamp_ns,
-                })
-                .collect(),
-        };
-        self.readings(&msg);
+        self.readings(&Readings::from_samples(m.header().stamp_ns, samples));
     }
 
     /// An RSSI batch (from any source): `/dcm/readings`.

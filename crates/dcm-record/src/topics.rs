@@ -130,6 +130,24 @@ pub struct Readings {
     pub samples: Vec<Reading>,
 }
 
+impl Readings {
+    /// The record of one `RssiBatch` message: its stamp and samples.
+    pub fn from_samples(t_ns: u64, samples: &[dcm_msgs::RssiSample]) -> Self {
+        Self {
+            t_ns,
+            samples: samples
+                .iter()
+                .map(|s| Reading {
+                    tx: s.tx,
+                    rx: s.rx,
+                    rssi_db: f64::from(s.rssi_db),
+                    stamp_ns: s.stamp_ns,
+                })
+                .collect(),
+        }
+    }
+}
+
 /// What a replay needs besides the per-step inputs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Setup {

@@ -284,12 +284,14 @@ pub fn prediction(
     Ok(())
 }
 
-/// Fig. qua: mean and standard deviation per team size of D_min, lambda_2 and perturbation.
+/// Fig. qua: mean and standard deviation per team size of D_min, lambda_2 and perturbation,
+/// and the mean task progress (the fraction of the way to the task places; issue 13's
+/// comparison with the oracle).
 pub fn sweep(rows: &[SweepRow], path: &Path) -> Result<()> {
     dcm_plot::register_font();
-    let root = BitMapBackend::new(path, (1500, 450)).into_drawing_area();
+    let root = BitMapBackend::new(path, (2000, 450)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
-    let panels = root.split_evenly((1, 3));
+    let panels = root.split_evenly((1, 4));
     let mut methods: Vec<String> = rows.iter().map(|r| r.method.clone()).collect();
     methods.dedup();
     methods.sort();
@@ -302,7 +304,7 @@ pub fn sweep(rows: &[SweepRow], path: &Path) -> Result<()> {
     };
     let x_max = sizes.last().copied().unwrap_or(1) as f64 + 3.0;
     type Getter = fn(&SweepRow) -> (f64, f64);
-    let metrics: [(&str, Getter); 3] = [
+    let metrics: [(&str, Getter); 4] = [
         ("D_min (m)", |r| (r.d_min.0, r.d_min.1)),
         ("min algebraic connectivity (smooth)", |r| {
             (r.lambda2.0, r.lambda2.1)
@@ -310,6 +312,7 @@ pub fn sweep(rows: &[SweepRow], path: &Path) -> Result<()> {
         ("average control perturbation", |r| {
             (r.perturbation.0, r.perturbation.1)
         }),
+        ("task progress (mean over trials)", |r| (r.progress, 0.0)),
     ];
     for (panel, (title, get)) in panels.iter().zip(metrics) {
         let y_max = rows

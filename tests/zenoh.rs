@@ -132,20 +132,21 @@ fn a_remote_monitor_through_zenoh_receives_the_status_and_sets_tasks() {
         .map(|s| format!("{},{}", s.x + 0.3, s.y))
         .collect::<Vec<_>>()
         .join(";");
-    let unsigned = std::process::Command::new(bins.join("dcm-gateway"))
-        .args([
-            "remote",
-            "--connect",
-            &endpoint,
-            "--prefix",
-            &prefix,
-            "--watch-s",
-            "1",
-            "--unsigned",
-            &format!("--set-tasks={far}"),
-        ])
-        .output()
-        .unwrap();
+    // `dcm-gateway remote` on the stack's Zenoh endpoint and prefix, with `extra` arguments.
+    let remote_cmd = |extra: &[&str]| {
+        let mut c = std::process::Command::new(bins.join("dcm-gateway"));
+        c.args(["remote", "--connect", &endpoint, "--prefix", &prefix])
+            .args(extra);
+        c
+    };
+    let unsigned = remote_cmd(&[
+        "--watch-s",
+        "1",
+        "--unsigned",
+        &format!("--set-tasks={far}"),
+    ])
+    .output()
+    .unwrap();
     let so = String::from_utf8_lossy(&unsigned.stdout);
     assert!(
         !unsigned.status.success(),
@@ -181,19 +182,8 @@ fn a_remote_monitor_through_zenoh_receives_the_status_and_sets_tasks() {
             "remote live pose {q:?} vs start {s:?}"
         );
     }
-    let remote = std::process::Command::new(bins.join("dcm-gateway"))
-        .args([
-            "remote",
-            "--connect",
-            &endpoint,
-            "--prefix",
-            &prefix,
-            "--watch-s",
-            "6",
-            &op_arg,
-            // `=`: the places start with a minus sign.
-            &format!("--set-tasks={arg}"),
-        ])
+    // `=`: the places start with a minus sign.
+    let remote = remote_cmd(&["--watch-s", "6", &op_arg, &format!("--set-tasks={arg}")])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()

@@ -133,26 +133,13 @@ fn serve(
     let mut auth = OperatorAuth::new(prefix, op_key, load_counter(&counter_path));
     let z = session(listen, connect)?;
     let zerr = |e: zenoh::Error| anyhow!("zenoh: {e}");
-    let status_pub = z
-        .declare_publisher(key(prefix, wire::STATUS)?)
-        .wait()
-        .map_err(zerr)?;
-    let telemetry_pub = z
-        .declare_publisher(key(prefix, wire::TELEMETRY)?)
-        .wait()
-        .map_err(zerr)?;
-    let readings_pub = z
-        .declare_publisher(key(prefix, wire::READINGS)?)
-        .wait()
-        .map_err(zerr)?;
-    let places_pub = z
-        .declare_publisher(key(prefix, wire::TASK_PLACES)?)
-        .wait()
-        .map_err(zerr)?;
-    let ack_pub = z
-        .declare_publisher(key(prefix, wire::TASKS_ACK)?)
-        .wait()
-        .map_err(zerr)?;
+    let publisher =
+        |leaf: &str| -> Result<_> { z.declare_publisher(key(prefix, leaf)?).wait().map_err(zerr) };
+    let status_pub = publisher(wire::STATUS)?;
+    let telemetry_pub = publisher(wire::TELEMETRY)?;
+    let readings_pub = publisher(wire::READINGS)?;
+    let places_pub = publisher(wire::TASK_PLACES)?;
+    let ack_pub = publisher(wire::TASKS_ACK)?;
     let tasks_sub = z
         .declare_subscriber(key(prefix, wire::TASKS_SET)?)
         .wait()

@@ -181,7 +181,21 @@ fn stack_run_records_every_topic_and_serves_the_live_view() {
     assert_eq!(cmds.last().unwrap().mode, "shutdown_stop");
     // Solved ticks carry a finite perturbation and the tree spans the team.
     let solved: Vec<&Status> = status.iter().filter(|s| s.outcome == "solved").collect();
-    assert!(solved.len() as f64 > 0.8 * status.len() as f64);
+    let mut outcomes = std::collections::BTreeMap::<&str, usize>::new();
+    for s in &status {
+        *outcomes.entry(s.outcome.as_str()).or_default() += 1;
+    }
+    // Before the first states and snapshot arrive (the start-up, longer on a loaded
+    // machine) the ticks have no input; from then on most are solved.
+    let started = status
+        .iter()
+        .filter(|s| s.outcome != "shutdown")
+        .skip_while(|s| s.outcome == "no_input")
+        .count();
+    assert!(
+        solved.len() as f64 > 0.8 * started as f64 && started as f64 > 0.5 * status.len() as f64,
+        "outcomes {outcomes:?}"
+    );
     assert!(
         solved
             .iter()
@@ -204,22 +218,28 @@ fn stack_run_records_every_topic_and_serves_the_live_view() {
         assert_eq!(s.alpha.len(), s.x.len());
     }
     // The replay through the controller's own tick reproduces the commands and trees of
-    // every tick from the first, bit for bit (a tick may differ only when an RSSI batch was
-    // published within 2 ms of its clock: the one input whose timing the recording cannot
-    // pin; none did in our runs).
+    // every tick from the first, bit for bit: each status pins the states, the snapshot and
+    // the RSSI batches (by seq) the tick used, and a tick the controller stopped by a clock
+    // (its deadline, its QP's time limit: the status's `clock_stop`) is stopped in the
+    // replay too.
     let site = dcm_config::Site::load(&site_path).unwrap();
     let r = dcm_sim::replay_stack::replay_stack(&rec, &site).unwrap();
     assert_eq!(r.first_tick, 1, "{r:?}");
     assert_eq!((r.missing_inputs, r.unpaired), (0, 0), "{r:?}");
     let ticks = status.iter().filter(|s| s.outcome != "shutdown").count();
     assert_eq!(r.ticks, ticks, "{r:?}");
-    assert!(r.differing <= r.racing, "{r:?}");
-    assert!(r.identical as f64 >= 0.95 * r.ticks as f64, "{r:?}");
+    assert!(r.readings_pinned, "{r:?}");
+    assert_eq!((r.readings_unpinned, r.racing), (0, 0), "{r:?}");
+    assert_eq!((r.identical, r.differing), (r.ticks, 0), "{r:?}");
+    assert!(r.explained());
     // Without the snapshots the same replay differs (the comparison can fail).
     let mut no_model = rec.clone();
     no_model.messages.retain(|m| m.topic != topics::MODEL);
     let r = dcm_sim::replay_stack::replay_stack(&no_model, &site).unwrap();
-    assert!(r.missing_inputs > 0 && r.differing > r.racing, "{r:?}");
+    assert!(
+        r.missing_inputs > 0 && r.differing > 0 && !r.explained(),
+        "{r:?}"
+    );
     println!("{r:?}");
 
     // The learned map around robot 0 (`monitor.map_hz` 1): at most one grid per second of

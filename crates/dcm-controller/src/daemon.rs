@@ -203,7 +203,11 @@ impl Controller {
         }
         let fut = self.timing.reading_future_ns;
         let readings = &mut self.readings;
+        let (seq, count) = (&mut self.out.rssi_seq, &mut self.out.rssi_batches);
         if let Err(e) = self.ports.rssi.drain(MAX_RSSI_BATCHES_PER_TICK, |batch| {
+            // Every drained batch counts, valid or not: the recorder sees the same ones.
+            *seq = batch.header.seq;
+            *count += 1;
             if let Ok(samples) = batch.as_slice() {
                 readings.ingest(samples, now, fut);
             }

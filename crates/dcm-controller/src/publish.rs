@@ -3,7 +3,8 @@
 
 use dcm_msgs::{CommandMode, ControllerStatus, MsgError, StepOutcome, WheelCommands, status_flags};
 
-use crate::tick::{TickCounters, TickOutput};
+use crate::tick::{StopReason, TickCounters, TickOutput};
+use dcm_core::qp::QpOutcome;
 
 /// Writes the commands of `out` (mode, validity, one entry per robot).
 pub fn fill_commands(
@@ -72,8 +73,14 @@ pub fn fill_status(
         status_flags::TASK_HELD
     } else {
         0
-    });
+    }) | match out.stop {
+        Some(StopReason::Deadline { .. }) => status_flags::DEADLINE_OVERRUN,
+        Some(StopReason::Qp(QpOutcome::Timeout)) => status_flags::QP_TIME_LIMIT,
+        _ => 0,
+    };
     m.gp_size = u32::try_from(out.gp_size).unwrap_or(u32::MAX);
+    m.rssi_seq = out.rssi_seq;
+    m.rssi_batches = out.rssi_batches;
     Ok(())
 }
 
@@ -96,6 +103,8 @@ mod tests {
         out.work_us = 1234;
         out.now_ns = 99;
         out.states_seq = 5;
+        out.rssi_seq = 11;
+        out.rssi_batches = 4;
         out.tree_h = vec![[1.5, -0.25], [3.0, 2.0]];
         out.min_tree_h = -0.25;
         out.perturbation = 0.125;
@@ -140,9 +149,31 @@ mod tests {
         assert_eq!(s.tree().unwrap(), &[[0, 1], [1, 2]]);
         assert_eq!(s.outcome(), Ok(StepOutcome::Recovered));
         assert_eq!((s.now_ns, s.states_seq), (99, 5));
+        assert_eq!((s.rssi_seq, s.rssi_batches), (11, 4));
         assert_eq!(s.tree_h[..2], [[1.5, -0.25], [3.0, 2.0]]);
         assert!(s.tree_h[2][0].is_nan());
         assert_eq!((s.min_tree_h, s.perturbation), (-0.25, 0.125));
         assert_eq!(s.flags, status_flags::TASK_HELD);
+
+        // A stop by a clock is named in the flags (a replay stops the same tick).
+        out.task_held = false;
+        out.set_stop(
+            StepOutcome::FallbackStop,
+            StopReason::Deadline { elapsed_us: 9 },
+        );
+        fill_status(s, &counters, &out, out.outcome).unwrap();
+        assert_eq!(s.flags, status_flags::DEADLINE_OVERRUN);
+        out.set_stop(
+            StepOutcome::FallbackStop,
+            StopReason::Qp(QpOutcome::Timeout),
+        );
+        fill_status(s, &counters, &out, out.outcome).unwrap();
+        assert_eq!(s.flags, status_flags::QP_TIME_LIMIT);
+        out.set_stop(
+            StepOutcome::FallbackStop,
+            StopReason::Qp(QpOutcome::Infeasible),
+        );
+        fill_status(s, &counters, &out, out.outcome).unwrap();
+        assert_eq!(s.flags, 0);
     }
 }

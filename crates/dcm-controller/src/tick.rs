@@ -179,6 +179,10 @@ pub struct TickOutput {
     pub perturbation: f64,
     /// `header.seq` of the robot states used (set by the daemon; 0: none).
     pub states_seq: u64,
+    /// `header.seq` of the newest RSSI batch drained so far (set by the daemon; 0: none).
+    pub rssi_seq: u64,
+    /// RSSI batches drained since start (set by the daemon).
+    pub rssi_batches: u64,
     /// Team robots (bit k: the k-th of the team) absent this tick: silent or unusable
     /// after being seen, static obstacles at their last pose, out of the tree, commanded to
     /// stand (graceful degradation; `dcm_core::step::StepPlanner::set_active`).
@@ -203,6 +207,8 @@ impl TickOutput {
             min_tree_h: f64::NAN,
             perturbation: f64::NAN,
             states_seq: 0,
+            rssi_seq: 0,
+            rssi_batches: 0,
             qp: None,
             slack: 0.0,
             rows: [0; 3],

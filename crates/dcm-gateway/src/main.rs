@@ -175,7 +175,7 @@ fn serve(
             let Ok(samples) = m.as_slice() else {
                 return;
             };
-            let msg = Readings::from_samples(m.header().stamp_ns, samples);
+            let msg = Readings::from_samples(m.header().seq, m.header().stamp_ns, samples);
             if let Ok(b) = serde_json::to_vec(&msg) {
                 let _ = readings_pub.put(b).wait();
             }

@@ -70,6 +70,12 @@ pub struct RemoteStatus {
     /// The robot states message the tick used.
     #[serde(default)]
     pub states_seq: u64,
+    /// The newest RSSI batch the tick had drained (`ControllerStatus::rssi_seq`).
+    #[serde(default)]
+    pub rssi_seq: u64,
+    /// RSSI batches drained since start (`ControllerStatus::rssi_batches`).
+    #[serde(default)]
+    pub rssi_batches: u64,
 }
 
 impl RemoteStatus {
@@ -97,6 +103,8 @@ impl RemoteStatus {
             gp_size: s.gp_size,
             flags: s.flags,
             states_seq: s.states_seq,
+            rssi_seq: s.rssi_seq,
+            rssi_batches: s.rssi_batches,
         })
     }
 }

@@ -397,7 +397,11 @@ impl Monitor {
             self.counters.invalid += 1;
             return;
         };
-        self.readings(&Readings::from_samples(m.header().stamp_ns, samples));
+        self.readings(&Readings::from_samples(
+            m.header().seq,
+            m.header().stamp_ns,
+            samples,
+        ));
     }
 
     /// An RSSI batch (from any source): `/dcm/readings`.
@@ -533,6 +537,15 @@ impl Monitor {
             warming_up: s.flags & status_flags::WARMING_UP != 0,
             task_held: held,
             states_seq: s.states_seq,
+            rssi_seq: s.rssi_seq,
+            rssi_batches: s.rssi_batches,
+            clock_stop: if s.flags & status_flags::DEADLINE_OVERRUN != 0 {
+                Some("deadline".into())
+            } else if s.flags & status_flags::QP_TIME_LIMIT != 0 {
+                Some("qp_time_limit".into())
+            } else {
+                None
+            },
         };
         let r = self.rec.json(topics::STATUS, t, &status);
         self.wrote(r);

@@ -84,6 +84,18 @@ pub struct Status {
     /// simulator).
     #[serde(default)]
     pub states_seq: u64,
+    /// `seq` of the newest RSSI batch the tick had drained (daemons; 0: none or the
+    /// simulator): with `rssi_batches`, the readings input a replay feeds the tick.
+    #[serde(default)]
+    pub rssi_seq: u64,
+    /// RSSI batches the controller had drained since start, up to this tick (daemons).
+    #[serde(default)]
+    pub rssi_batches: u64,
+    /// The tick was stopped by a clock: its work overran the deadline, or its QP its time
+    /// limit (daemons; `"deadline"`, `"qp_time_limit"`). A replay, which does not run in real
+    /// time, stops those ticks as the controller did.
+    #[serde(default)]
+    pub clock_stop: Option<String>,
 }
 
 /// One tree link with its barrier values.
@@ -126,15 +138,19 @@ pub struct Reading {
 pub struct Readings {
     /// Step time or receive time (ns).
     pub t_ns: u64,
+    /// The `RssiBatch`'s `header.seq` (daemons; 0: the simulator).
+    #[serde(default)]
+    pub seq: u64,
     /// The readings.
     pub samples: Vec<Reading>,
 }
 
 impl Readings {
-    /// The record of one `RssiBatch` message: its stamp and samples.
-    pub fn from_samples(t_ns: u64, samples: &[dcm_msgs::RssiSample]) -> Self {
+    /// The record of one `RssiBatch` message: its sequence number, stamp and samples.
+    pub fn from_samples(seq: u64, t_ns: u64, samples: &[dcm_msgs::RssiSample]) -> Self {
         Self {
             t_ns,
+            seq,
             samples: samples
                 .iter()
                 .map(|s| Reading {
@@ -312,13 +328,13 @@ pub struct Tasks {
 pub fn json_schema(topic: &str) -> &'static str {
     match topic {
         STATUS => {
-            r#"{"type":"object","properties":{"t_ns":{"type":"integer"},"tick":{"type":"integer"},"outcome":{"type":"string"},"lambda2":{"type":["number","null"]},"d_min":{"type":["number","null"]},"perturbation":{"type":["number","null"]},"tick_us":{"type":"number"},"slack":{"type":["number","null"]},"min_tree_h":{"type":["number","null"]},"gp_size":{"type":"integer"},"model_seq":{"type":"integer"},"warming_up":{"type":"boolean"},"task_held":{"type":"boolean"},"states_seq":{"type":"integer"}}}"#
+            r#"{"type":"object","properties":{"t_ns":{"type":"integer"},"tick":{"type":"integer"},"outcome":{"type":"string"},"lambda2":{"type":["number","null"]},"d_min":{"type":["number","null"]},"perturbation":{"type":["number","null"]},"tick_us":{"type":"number"},"slack":{"type":["number","null"]},"min_tree_h":{"type":["number","null"]},"gp_size":{"type":"integer"},"model_seq":{"type":"integer"},"warming_up":{"type":"boolean"},"task_held":{"type":"boolean"},"states_seq":{"type":"integer"},"rssi_seq":{"type":"integer"},"rssi_batches":{"type":"integer"},"clock_stop":{"type":["string","null"]}}}"#
         }
         TREE => {
             r#"{"type":"object","properties":{"t_ns":{"type":"integer"},"edges":{"type":"array","items":{"type":"object","properties":{"a":{"type":"integer"},"b":{"type":"integer"},"h_ab":{"type":["number","null"]},"h_ba":{"type":["number","null"]}}}}}}"#
         }
         READINGS => {
-            r#"{"type":"object","properties":{"t_ns":{"type":"integer"},"samples":{"type":"array","items":{"type":"object","properties":{"tx":{"type":"integer"},"rx":{"type":"integer"},"rssi_db":{"type":"number"},"stamp_ns":{"type":"integer"}}}}}}"#
+            r#"{"type":"object","properties":{"t_ns":{"type":"integer"},"seq":{"type":"integer"},"samples":{"type":"array","items":{"type":"object","properties":{"tx":{"type":"integer"},"rx":{"type":"integer"},"rssi_db":{"type":"number"},"stamp_ns":{"type":"integer"}}}}}}"#
         }
         _ => r#"{"type":"object"}"#,
     }

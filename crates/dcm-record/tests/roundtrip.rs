@@ -30,6 +30,9 @@ fn status(k: u64, lambda2: f64) -> Status {
         warming_up: false,
         task_held: false,
         states_seq: 0,
+        rssi_seq: 0,
+        rssi_batches: 0,
+        clock_stop: None,
     }
 }
 

@@ -184,7 +184,7 @@ fn replay(mcap: &std::path::Path, drop_models: bool, site: Option<&std::path::Pa
             .with_context(|| format!("loading the site {}", path.display()))?;
         let r = dcm_sim::replay_stack::replay_stack(&rec, &site)?;
         println!(
-            "replayed {} controller ticks from tick {} ({} snapshots, {} files) in {:.1} s through the controller's tick: {} identical, {} differ (first {:?}; {} with an RSSI batch racing the tick), max wheel difference {} units, {} ticks with inputs missing, {} unpaired",
+            "replayed {} controller ticks from tick {} ({} snapshots, {} files) in {:.1} s through the controller's tick: {} identical, {} differ (first {:?} {:?}; readings {}; {} with an RSSI batch racing the tick; {} with other batches drained than recorded; {} stopped by a clock as recorded), max wheel difference {} units, {} ticks with inputs missing, {} unpaired",
             r.ticks,
             r.first_tick,
             r.snapshots,
@@ -193,12 +193,20 @@ fn replay(mcap: &std::path::Path, drop_models: bool, site: Option<&std::path::Pa
             r.identical,
             r.differing,
             r.first_difference,
+            r.first_difference_detail,
+            if r.readings_pinned {
+                "pinned by seq"
+            } else {
+                "fed by time"
+            },
             r.racing,
+            r.readings_unpinned,
+            r.clock_stops,
             r.max_wheel_diff,
             r.missing_inputs,
             r.unpaired
         );
-        if r.differing > r.racing {
+        if !r.explained() {
             std::process::exit(1);
         }
         return Ok(());

@@ -203,6 +203,9 @@ impl StepSink for McapSink {
                 warming_up: t < self.warmup_ns,
                 task_held: r.report.task_held,
                 states_seq: 0,
+                rssi_seq: 0,
+                rssi_batches: 0,
+                clock_stop: None,
             },
         )?;
         self.rec.json(topics::TREE, t, &Tree { t_ns: t, edges })?;
@@ -220,8 +223,15 @@ impl StepSink for McapSink {
                 }
             }
         }
-        self.rec
-            .json(topics::READINGS, t, &Readings { t_ns: t, samples })?;
+        self.rec.json(
+            topics::READINGS,
+            t,
+            &Readings {
+                t_ns: t,
+                seq: 0,
+                samples,
+            },
+        )?;
         self.rec.json(
             topics::INPUT,
             t,

@@ -5,12 +5,19 @@
 //! readings, the task places, at the tick's own clock (`now_ns`) — and its wheel commands
 //! and tree are compared with the recorded ones.
 //!
-//! Where timing enters: the controller reads the RSSI batches that arrived before its poll;
-//! the recording gives each batch's publish stamp, and the replay feeds every batch published
-//! at or before the tick's `now_ns`. A batch published between the tick's clock read and its
-//! poll (tens of microseconds) was read by the controller but is not fed here: such ticks are
-//! counted as racing ([`StackReplayReport::racing`]). The deadline is not checked (a replay
-//! is not real time).
+//! The readings are pinned the same way: each status names the newest RSSI batch the tick had
+//! drained (`rssi_seq`) and how many it had drained since start (`rssi_batches`), and the
+//! recording keeps each batch's `seq`, so the replay feeds every recorded batch up to
+//! `rssi_seq` before the tick and checks the count ([`StackReplayReport::readings_unpinned`]:
+//! ticks where the controller drained other batches than the recording holds, e.g. one the
+//! recorder lost). The timing of a batch (a poll that ran late, a batch left for the next
+//! tick by the per-tick bound) therefore does not enter.
+//!
+//! Older recordings (no batch `seq`, or batches of more than one publisher): the replay feeds
+//! every batch published at or before the tick's `now_ns`; a batch published between the
+//! tick's clock read and its poll was read by the controller but is not fed here, and such
+//! ticks are counted as racing ([`StackReplayReport::racing`]). The deadline is not checked
+//! (a replay is not real time).
 
 use std::collections::HashMap;
 use std::time::Instant;
@@ -19,11 +26,12 @@ use anyhow::{Context, Result, bail};
 use dcm_config::Site;
 use dcm_controller::model::ModelRef;
 use dcm_controller::readings::ReadingTable;
-use dcm_controller::{ControllerSetup, Tick, TickInput, TickOutput};
+use dcm_controller::{ControllerSetup, StopReason, Tick, TickInput, TickOutput};
 use dcm_core::Vec2;
 use dcm_core::gp_view::{PackedGp, PackedGpBuf};
 use dcm_core::link::BarrierForm;
-use dcm_msgs::{CommandMode, RobotState, RssiSample};
+use dcm_core::qp::QpOutcome;
+use dcm_msgs::{CommandMode, RobotState, RssiSample, StepOutcome};
 use dcm_record::reader::Recording;
 use dcm_record::snapshot;
 use dcm_record::topics::{self, Commands, Readings, States, Status, Tasks, Tree};
@@ -42,10 +50,24 @@ pub struct StackReplayReport {
     /// Ticks that differ.
     pub differing: usize,
     /// ... of them with an RSSI batch published within [`RACE_WINDOW_NS`] after the tick's
-    /// clock (the controller may have read it; the replay does not).
+    /// clock (the controller may have read it; the replay does not). Always 0 when the
+    /// readings are pinned ([`StackReplayReport::readings_pinned`]).
     pub racing: usize,
+    /// The readings were fed by the batches' `seq` as each status names them (not by time).
+    pub readings_pinned: bool,
+    /// Ticks (pinned readings) where the batches fed differ in number from those the
+    /// controller drained since its previous tick.
+    pub readings_unpinned: usize,
+    /// The first such tick.
+    pub first_unpinned: Option<u64>,
+    /// Ticks the controller stopped by a clock (its deadline, its QP's time limit: the
+    /// status's `clock_stop`); the replay, which does not run in real time, stops them the
+    /// same way.
+    pub clock_stops: usize,
     /// The first differing tick.
     pub first_difference: Option<u64>,
+    /// What differs in it: the recorded outcome and mode against the replay's.
+    pub first_difference_detail: Option<String>,
     /// Largest difference of a wheel value (speed units).
     pub max_wheel_diff: i32,
     /// Ticks whose states or snapshot are not in the recording (fed as absent).
@@ -54,6 +76,24 @@ pub struct StackReplayReport {
     pub snapshots: usize,
     /// Ticks whose recorded commands could not be paired (none after the tick).
     pub unpaired: usize,
+}
+
+impl StackReplayReport {
+    /// Every differing tick has a cause the recording names: pinned readings, no
+    /// difference before the first tick whose drained batches the recording lacks (the
+    /// replay's state differs from there on); readings by time, no more differing ticks than
+    /// racing ones.
+    pub fn explained(&self) -> bool {
+        if self.readings_pinned {
+            match (self.first_difference, self.first_unpinned) {
+                (None, _) => true,
+                (Some(d), Some(u)) => d >= u,
+                (Some(_), None) => false,
+            }
+        } else {
+            self.differing <= self.racing
+        }
+    }
 }
 
 /// A batch published this long after a tick's clock read may still have been read by that
@@ -103,7 +143,7 @@ pub fn replay_stack(rec: &Recording, site: &Site) -> Result<StackReplayReport> {
 
     let mut by_seq: HashMap<u64, Vec<RobotState>> = HashMap::new();
     let mut models: HashMap<u64, Model> = HashMap::new();
-    let mut batches: Vec<(u64, Vec<RssiSample>)> = vec![];
+    let mut batches: Vec<(u64, u64, Vec<RssiSample>)> = vec![];
     let mut commands: Vec<Commands> = vec![];
     let mut tasks: Vec<Tasks> = vec![];
     let mut status: Vec<Status> = vec![];
@@ -116,7 +156,7 @@ pub fn replay_stack(rec: &Recording, site: &Site) -> Result<StackReplayReport> {
             }
             topics::READINGS => {
                 let r: Readings = m.json()?;
-                batches.push((r.t_ns, samples(&r)));
+                batches.push((r.t_ns, r.seq, samples(&r)));
             }
             topics::MODEL => {
                 let s = snapshot::decode(&m.data)?;
@@ -156,26 +196,49 @@ pub fn replay_stack(rec: &Recording, site: &Site) -> Result<StackReplayReport> {
     // The publish order is the stamp order for one publisher.
     batches.sort_by_key(|b| b.0);
     commands.sort_by_key(|c| c.t_ns);
+    // Pinned by seq when every batch has one, they increase (one publisher) and the statuses
+    // name what the controller drained.
+    let pinned = status.iter().any(|s| s.rssi_batches > 0)
+        && batches.iter().all(|b| b.1 > 0)
+        && batches.windows(2).all(|w| w[1].1 > w[0].1);
     let mut report = StackReplayReport {
         first_tick: status[0].tick,
         snapshots: models.len(),
+        readings_pinned: pinned,
         ..StackReplayReport::default()
     };
     let (mut next_batch, mut next_cmd, mut next_task) = (0, 0, 0);
+    // The controller's drained count before the first recorded tick is only known when the
+    // recording starts at its first tick.
+    let mut drained_before = (report.first_tick == 1).then_some(0);
     let fut = setup.timing.reading_future_ns;
     for (s, tree) in status.iter().zip(&trees) {
         if s.outcome == "shutdown" {
             continue;
         }
         let now = s.t_ns;
-        while let Some((t, b)) = batches.get(next_batch).filter(|(t, _)| *t <= now) {
-            let _ = t;
-            table.ingest(b, now, fut);
-            next_batch += 1;
+        let mut fed = 0;
+        let mut racing = false;
+        if pinned {
+            while let Some((_, _, b)) = batches.get(next_batch).filter(|b| b.1 <= s.rssi_seq) {
+                table.ingest(b, now, fut);
+                next_batch += 1;
+                fed += 1;
+            }
+            if drained_before.is_some_and(|d| s.rssi_batches.checked_sub(d) != Some(fed)) {
+                report.readings_unpinned += 1;
+                report.first_unpinned.get_or_insert(s.tick);
+            }
+            drained_before = Some(s.rssi_batches);
+        } else {
+            while let Some((_, _, b)) = batches.get(next_batch).filter(|b| b.0 <= now) {
+                table.ingest(b, now, fut);
+                next_batch += 1;
+            }
+            racing = batches
+                .get(next_batch)
+                .is_some_and(|b| b.0 <= now + RACE_WINDOW_NS);
         }
-        let racing = batches
-            .get(next_batch)
-            .is_some_and(|(t, _)| *t <= now + RACE_WINDOW_NS);
         while let Some(t) = tasks.get(next_task).filter(|t| t.t_ns <= now) {
             if t.places.len() == goals.len() && t.places.iter().flatten().all(|v| v.is_finite()) {
                 goals = t.places.iter().map(|p| Vec2::new(p[0], p[1])).collect();
@@ -210,6 +273,17 @@ pub fn replay_stack(rec: &Recording, site: &Site) -> Result<StackReplayReport> {
         };
         tick.run(&input, &mut out);
         report.ticks += 1;
+        if let Some(clock) = &s.clock_stop {
+            report.clock_stops += 1;
+            if out.mode == CommandMode::Normal {
+                let reason = if clock == "deadline" {
+                    StopReason::Deadline { elapsed_us: 0 }
+                } else {
+                    StopReason::Qp(QpOutcome::Timeout)
+                };
+                out.set_stop(StepOutcome::FallbackStop, reason);
+            }
+        }
         // The commands of this tick: the first published at or after its clock.
         while commands.get(next_cmd).is_some_and(|c| c.t_ns < now) {
             next_cmd += 1;
@@ -238,7 +312,16 @@ pub fn replay_stack(rec: &Recording, site: &Site) -> Result<StackReplayReport> {
             report.identical += 1;
         } else {
             report.differing += 1;
-            report.first_difference.get_or_insert(s.tick);
+            if report.first_difference.is_none() {
+                report.first_difference = Some(s.tick);
+                report.first_difference_detail = Some(format!(
+                    "recorded {} / {}, replayed {:?} / {}",
+                    s.outcome,
+                    rec_cmd.mode,
+                    out.outcome,
+                    mode_name(out.mode)
+                ));
+            }
             if racing {
                 report.racing += 1;
             }

@@ -148,7 +148,8 @@ fn controller_status_layout() {
     assert_eq!(offset_of!(ControllerStatus, last_step_us), 72 + 64 * 2 * 2);
     assert_eq!(offset_of!(ControllerStatus, outcome), 72 + 64 * 2 * 2 + 4);
     // now_ns @336, states_seq @344, perturbation @352, min_tree_h @360, slack @368,
-    // tree_h @376: 64 x 2 x 4 = 512 -> 888, flags @888, gp_size @892 -> 896.
+    // tree_h @376: 64 x 2 x 4 = 512 -> 888, flags @888, gp_size @892, rssi_seq @896,
+    // rssi_batches @904 -> 912.
     assert_eq!(offset_of!(ControllerStatus, now_ns), 336);
     assert_eq!(offset_of!(ControllerStatus, states_seq), 344);
     assert_eq!(offset_of!(ControllerStatus, perturbation), 352);
@@ -157,11 +158,13 @@ fn controller_status_layout() {
     assert_eq!(offset_of!(ControllerStatus, tree_h), 376);
     assert_eq!(offset_of!(ControllerStatus, flags), 888);
     assert_eq!(offset_of!(ControllerStatus, gp_size), 892);
+    assert_eq!(offset_of!(ControllerStatus, rssi_seq), 896);
+    assert_eq!(offset_of!(ControllerStatus, rssi_batches), 904);
     assert_eq!(
         size_of::<ControllerStatus>(),
-        72 + 256 + 4 + 4 + 5 * 8 + 512 + 4 + 4
+        72 + 256 + 4 + 4 + 5 * 8 + 512 + 4 + 4 + 2 * 8
     );
-    assert_eq!(size_of::<ControllerStatus>(), 896);
+    assert_eq!(size_of::<ControllerStatus>(), 912);
 }
 
 #[test]
@@ -184,7 +187,7 @@ fn no_hidden_padding() {
     assert_eq!(size_of::<TaskPlaces>(), 24 + 4 + 4 + 64 * 16);
     assert_eq!(
         size_of::<ControllerStatus>(),
-        24 + 5 * 8 + 4 + 4 + 256 + 4 + 4 + 5 * 8 + 512 + 4 + 4
+        24 + 5 * 8 + 4 + 4 + 256 + 4 + 4 + 5 * 8 + 512 + 4 + 4 + 2 * 8
     );
     assert_eq!(
         size_of::<ModelSnapshot>(),

@@ -84,6 +84,12 @@ pub struct ControllerStatus {
     pub flags: u32,
     /// Points of the model used.
     pub gp_size: u32,
+    /// `header.seq` of the newest RSSI batch the controller had drained when the tick ran
+    /// (0: none yet). With [`ControllerStatus::rssi_batches`] it pins the readings input of
+    /// the tick, so a replay feeds exactly the batches the tick had read.
+    pub rssi_seq: u64,
+    /// RSSI batches drained since start, up to and including this tick's poll.
+    pub rssi_batches: u64,
 }
 
 /// Bits of [`ControllerStatus::flags`].
@@ -92,6 +98,10 @@ pub mod status_flags {
     pub const WARMING_UP: u32 = 1 << 0;
     /// The task is held for a tree link that is not certified.
     pub const TASK_HELD: u32 = 1 << 1;
+    /// The tick's work overran its deadline: the team was stopped.
+    pub const DEADLINE_OVERRUN: u32 = 1 << 2;
+    /// The tick's QP stopped at its time limit (or iteration cap): the team was stopped.
+    pub const QP_TIME_LIMIT: u32 = 1 << 3;
 }
 
 zeroable_message!(ControllerStatus, "ControllerStatus");

@@ -24,14 +24,8 @@ fn main() -> anyhow::Result<()> {
     let mut model = ctrl::link_model(&setup, &packed);
     let mut qs = vec![];
     for (i, j) in scene::near_pairs(&team.x, 1.5) {
-        qs.push(LinkQuery {
-            tx: team.x[i],
-            rx: team.x[j],
-        });
-        qs.push(LinkQuery {
-            tx: team.x[j],
-            rx: team.x[i],
-        });
+        qs.push(LinkQuery::at(team.x[i], team.x[j]));
+        qs.push(LinkQuery::at(team.x[j], team.x[i]));
     }
     let mut exact = vec![LinkEval::default(); qs.len()];
     model.local.row_points = 0;

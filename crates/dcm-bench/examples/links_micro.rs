@@ -26,10 +26,7 @@ fn main() -> anyhow::Result<()> {
     for i in 0..n {
         for j in 0..n {
             if i != j {
-                queries.push(LinkQuery {
-                    tx: team.x[i],
-                    rx: team.x[j],
-                });
+                queries.push(LinkQuery::at(team.x[i], team.x[j]));
             }
         }
     }
@@ -60,6 +57,25 @@ fn main() -> anyhow::Result<()> {
             idx[..len].to_vec()
         })
         .collect();
+    // The same searches hinted by the answers for the configuration 1 cm (each end) back.
+    let back: Vec<Vec<u32>> = queries
+        .iter()
+        .map(|q| {
+            let x = link_input(
+                q.tx - dcm_core::Vec2::new(0.007, 0.007),
+                q.rx + dcm_core::Vec2::new(0.007, -0.007),
+            );
+            let len = gp.nearest(&x, loc.ranking_points, loc.ranking_radius, &mut idx);
+            idx[..len].iter().map(|&i| i as u32).collect::<Vec<u32>>()
+        })
+        .collect();
+    let t_hinted = time(&mut || {
+        for (x, h) in inputs.iter().zip(&back) {
+            sink +=
+                gp.nearest_hinted(x, loc.ranking_points, loc.ranking_radius, h, &mut idx) as f64;
+        }
+    });
+    println!("nearest {t_near:.2} us, hinted by the answer 1 cm back {t_hinted:.2} us");
     let t_local = time(&mut || {
         for (x, s) in inputs.iter().zip(&sets) {
             sink += gp.local(x, s).var;
@@ -109,6 +125,59 @@ fn main() -> anyhow::Result<()> {
     let mut out = vec![LinkEval::default(); queries.len()];
     let t_rank = time(&mut || model.eval_ranking(&queries, &mut out));
     let t_rows = time(&mut || model.eval(&queries, &mut out));
+    // The model calls as the planner makes them (link keys), each link alternating between
+    // two configurations 1 cm apart (a robot's move in a tick): with the per-link hints of
+    // the last search, and without (`with_links(0)`), interleaved so both see the same
+    // machine.
+    let keyed = |shift: f64| -> Vec<LinkQuery> {
+        let mut v = vec![];
+        for i in 0..n {
+            for j in 0..n {
+                if i != j {
+                    let d = |k: usize| {
+                        let a = k as f64 * 2.399;
+                        dcm_core::Vec2::new(a.cos(), a.sin()) * shift
+                    };
+                    v.push(LinkQuery::of_link(
+                        team.x[i] + d(i),
+                        team.x[j] + d(j),
+                        i,
+                        j,
+                        n,
+                    ));
+                }
+            }
+        }
+        v
+    };
+    let (qa, qb) = (keyed(0.0), keyed(0.01));
+    let mut hinted = model.clone().with_links(n * n);
+    let mut cold = model.clone().with_links(0);
+    let (mut best_h, mut best_c) = ([f64::INFINITY; 2], [f64::INFINITY; 2]);
+    for r in 0..reps {
+        let qs = if r % 2 == 0 { &qa } else { &qb };
+        for (k, mdl) in [(0usize, &mut hinted), (1, &mut cold)] {
+            let t = Instant::now();
+            mdl.eval_ranking(qs, &mut out);
+            let tr = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            mdl.eval(qs, &mut out);
+            let te = t.elapsed().as_secs_f64();
+            sink += out[0].h;
+            let b = if k == 0 { &mut best_h } else { &mut best_c };
+            if r > 0 {
+                b[0] = b[0].min(tr);
+                b[1] = b[1].min(te);
+            }
+        }
+    }
+    println!(
+        "moving links, per directed link (us): eval_ranking {:.2} hinted / {:.2} cold, eval (rows) {:.2} hinted / {:.2} cold",
+        best_h[0] / m * 1e6,
+        best_c[0] / m * 1e6,
+        best_h[1] / m * 1e6,
+        best_c[1] / m * 1e6
+    );
     println!(
         "N={n} Q={} per directed link (best of {reps}, us): nearest {t_near:.2}  local {t_local:.2}  mean_lower_bound {t_mean:.2}  nearest(rows) {t_near_rows:.2}  bound {t_bound:.2} | eval_ranking {t_rank:.2}  eval (rows' bound) {t_rows:.2}   [{}]",
         gp.len(),

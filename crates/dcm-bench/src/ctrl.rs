@@ -508,14 +508,8 @@ pub fn run_cell(
             let rep = tick.report();
             pq.clear();
             for e in &rep.tree {
-                pq.push(LinkQuery {
-                    tx: x[e.a],
-                    rx: x[e.b],
-                });
-                pq.push(LinkQuery {
-                    tx: x[e.b],
-                    rx: x[e.a],
-                });
+                pq.push(LinkQuery::at(x[e.a], x[e.b]));
+                pq.push(LinkQuery::at(x[e.b], x[e.a]));
             }
             pe.clear();
             pe.resize(pq.len(), LinkEval::default());
@@ -529,8 +523,8 @@ pub fn run_cell(
                 for j in i + 1..n {
                     let k = i * n + j;
                     if measured[k] || prev_tree[k] || (x[i] - x[j]).norm_squared() <= range2 {
-                        rq.push(LinkQuery { tx: x[i], rx: x[j] });
-                        rq.push(LinkQuery { tx: x[j], rx: x[i] });
+                        rq.push(LinkQuery::at(x[i], x[j]));
+                        rq.push(LinkQuery::at(x[j], x[i]));
                     }
                 }
             }

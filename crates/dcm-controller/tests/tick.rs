@@ -661,16 +661,7 @@ fn bound_rows_are_below_the_exact_barrier_and_the_commands_satisfy_them() {
     assert_eq!(r.tree.len(), 2);
     let mut gap = 0.0f64;
     for (e, &(hab, hba)) in r.tree.iter().zip(&r.tree_h) {
-        let q = [
-            LinkQuery {
-                tx: x[e.a],
-                rx: x[e.b],
-            },
-            LinkQuery {
-                tx: x[e.b],
-                rx: x[e.a],
-            },
-        ];
+        let q = [LinkQuery::at(x[e.a], x[e.b]), LinkQuery::at(x[e.b], x[e.a])];
         let mut ev = [LinkEval::default(); 2];
         exact.eval(&q, &mut ev);
         assert!(

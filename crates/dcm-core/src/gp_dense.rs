@@ -298,11 +298,60 @@ impl DenseGp {
         if m == 0 || self.q == 0 {
             return 0;
         }
+        self.nearest_within(xs, m, radius, f64::INFINITY, out)
+    }
+
+    /// [`DenseGp::nearest`], the same points in the same order, with the search pruned from
+    /// the start by `hint`: indices of points (at least `m` of them, e.g. the answer for a
+    /// query a step ago) whose m-th smallest distance to `xs` bounds the m-th nearest
+    /// distance from above, so no subtree farther than that is entered. Without `m` hints
+    /// (or one outside the transmitter radius) it is the plain search.
+    pub fn nearest_hinted(
+        &self,
+        xs: &GpInput,
+        m: usize,
+        radius: f64,
+        hint: &[u32],
+        out: &mut [usize; MAX_LOCAL],
+    ) -> usize {
+        let m = m.min(MAX_LOCAL);
+        let r2 = radius * radius;
+        let mut cap = f64::INFINITY;
+        if m > 0 && hint.len() == m && hint.iter().all(|&i| (i as usize) < self.q) {
+            // The hints are m points: the largest of their distances bounds d_m.
+            let mut worst: f64 = 0.0;
+            for &i in hint {
+                let xi = &self.x[i as usize];
+                let (d0, d1) = (xi[0] - xs[0], xi[1] - xs[1]);
+                let (d2, d3) = (xi[2] - xs[2], xi[3] - xs[3]);
+                let tx = d0 * d0 + d1 * d1;
+                let d = tx + (d2 * d2 + d3 * d3);
+                worst = worst.max(if tx > r2 { f64::INFINITY } else { d });
+            }
+            // Strictly above: a point at exactly that distance is still found.
+            cap = worst.next_up();
+        }
+        self.nearest_within(xs, m, radius, cap, out)
+    }
+
+    fn nearest_within(
+        &self,
+        xs: &GpInput,
+        m: usize,
+        radius: f64,
+        cap: f64,
+        out: &mut [usize; MAX_LOCAL],
+    ) -> usize {
+        let m = m.min(MAX_LOCAL);
+        if m == 0 || self.q == 0 {
+            return 0;
+        }
         let mut k = Knn {
             best: [(f64::INFINITY, 0); MAX_LOCAL],
             len: 0,
             m,
             r2: radius * radius,
+            cap,
         };
         if self.kd_nodes[0].tx_bound(xs) <= k.r2 {
             self.search(0, xs, &mut k);
@@ -691,13 +740,16 @@ struct Knn {
     len: usize,
     m: usize,
     r2: f64,
+    /// Nothing at or beyond this distance can be among the m nearest (a hint's bound; inf:
+    /// none).
+    cap: f64,
 }
 
 impl Knn {
     #[inline]
     fn worst(&self) -> f64 {
         if self.len < self.m {
-            f64::INFINITY
+            self.cap
         } else {
             self.best[self.m - 1].0
         }
@@ -735,6 +787,49 @@ pub struct DenseGpLinkModel {
     pub local: LocalParams,
     inputs: Vec<GpInput>,
     post: Vec<Posterior>,
+    /// Per link key ([`LinkQuery::link`]): the ranking's last nearest points, which bound
+    /// the next search of the same link ([`DenseGp::nearest_hinted`]; the answer is the
+    /// same with any hint, only the search is shorter).
+    rank_hints: HintTable,
+    /// The same for the rows' searches.
+    row_hints: HintTable,
+}
+
+/// The last nearest points of each link key (allocated by
+/// [`DenseGpLinkModel::with_links`]).
+#[derive(Clone, Default)]
+struct HintTable {
+    idx: Vec<[u32; MAX_LOCAL]>,
+    len: Vec<u8>,
+}
+
+impl HintTable {
+    fn new(links: usize) -> Self {
+        Self {
+            idx: vec![[0; MAX_LOCAL]; links],
+            len: vec![0; links],
+        }
+    }
+
+    /// The hint of `link` (empty: none).
+    fn get(&self, link: u32) -> &[u32] {
+        let k = link as usize;
+        match (self.idx.get(k), self.len.get(k)) {
+            (Some(h), Some(&l)) => &h[..l as usize],
+            _ => &[],
+        }
+    }
+
+    /// Keeps `found` as the hint of `link` (nothing for a link without a slot).
+    fn set(&mut self, link: u32, found: &[usize]) {
+        let k = link as usize;
+        if let (Some(h), Some(l)) = (self.idx.get_mut(k), self.len.get_mut(k)) {
+            for (d, &s) in h.iter_mut().zip(found) {
+                *d = u32::try_from(s).unwrap_or(u32::MAX);
+            }
+            *l = found.len().min(MAX_LOCAL) as u8;
+        }
+    }
 }
 
 impl DenseGpLinkModel {
@@ -749,7 +844,17 @@ impl DenseGpLinkModel {
             local: LocalParams::default(),
             inputs: Vec::with_capacity(batch),
             post: vec![Posterior::default(); batch],
+            rank_hints: HintTable::default(),
+            row_hints: HintTable::default(),
         }
+    }
+
+    /// Keeps each search's answer for the next query of the same link key, for keys below
+    /// `links` (`n * n` for a team of n; allocates here, nothing after).
+    pub fn with_links(mut self, links: usize) -> Self {
+        self.rank_hints = HintTable::new(links);
+        self.row_hints = HintTable::new(links);
+        self
     }
 
     /// Uses a prior mean (with the eps it is relative to); it must be the one the ingest
@@ -805,9 +910,14 @@ impl LinkModel for DenseGpLinkModel {
             let mut idx = [0usize; MAX_LOCAL];
             for (q, o) in queries.iter().zip(out.iter_mut()) {
                 let xs = link_input(q.tx, q.rx);
-                let len = self
-                    .gp
-                    .nearest(&xs, self.local.row_points, f64::INFINITY, &mut idx);
+                let len = self.gp.nearest_hinted(
+                    &xs,
+                    self.local.row_points,
+                    f64::INFINITY,
+                    self.row_hints.get(q.link),
+                    &mut idx,
+                );
+                self.row_hints.set(q.link, &idx[..len]);
                 let mut p = self.gp.bound(&xs, &idx[..len]);
                 add_fine_structure(&self.gp, &self.local, &xs, &mut p);
                 *o = barrier_eval(&self.form, &self.prior, q, &p);
@@ -826,12 +936,14 @@ impl LinkModel for DenseGpLinkModel {
         let mut idx = [0usize; MAX_LOCAL];
         for (q, o) in queries.iter().zip(out.iter_mut()) {
             let xs = link_input(q.tx, q.rx);
-            let len = self.gp.nearest(
+            let len = self.gp.nearest_hinted(
                 &xs,
                 self.local.ranking_points,
                 self.local.ranking_radius,
+                self.rank_hints.get(q.link),
                 &mut idx,
             );
+            self.rank_hints.set(q.link, &idx[..len]);
             let mut p = self.gp.local(&xs, &idx[..len]);
             add_fine_structure(&self.gp, &self.local, &xs, &mut p);
             *o = barrier_eval(&self.form, &self.prior, q, &p);
@@ -1371,10 +1483,7 @@ mod tests {
         let qs: Vec<LinkQuery> = (0..40)
             .map(|_| {
                 let x = random_input(&mut rng);
-                LinkQuery {
-                    tx: crate::Vec2::new(x[0], x[1]),
-                    rx: crate::Vec2::new(x[2], x[3]),
-                }
+                LinkQuery::at(crate::Vec2::new(x[0], x[1]), crate::Vec2::new(x[2], x[3]))
             })
             .collect();
         let mut exact = vec![LinkEval::default(); qs.len()];
@@ -1521,6 +1630,80 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    #[test]
+    fn a_hinted_search_returns_the_plain_searchs_points_in_its_order() {
+        // Random and lattice inputs (many ties), hints from a query 1-3 cm away (the
+        // controller's case), from a far query, random indices, out-of-range indices and
+        // too few: every answer equals the plain search's, index for index.
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        for lattice in [false, true] {
+            let q = 400;
+            let x: Vec<GpInput> = (0..q)
+                .map(|_| {
+                    let mut p = random_input(&mut rng);
+                    if lattice {
+                        for v in &mut p {
+                            *v = (*v * 4.0).round() * 0.25;
+                        }
+                    }
+                    p
+                })
+                .collect();
+            let dense = index_of(&x);
+            let (mut plain, mut hinted, mut near) = (
+                [0usize; MAX_LOCAL],
+                [0usize; MAX_LOCAL],
+                [0usize; MAX_LOCAL],
+            );
+            let mut tighter = 0;
+            for t in 0..300 {
+                let xs = if t % 5 == 0 {
+                    x[t % q]
+                } else {
+                    random_input(&mut rng)
+                };
+                let m = 1 + t % MAX_LOCAL;
+                let radius = [0.3, 1.0, f64::INFINITY][t % 3];
+                let len = dense.nearest(&xs, m, radius, &mut plain);
+                let step = rng.random_range(0.01..0.03);
+                let mut back = xs;
+                for v in &mut back {
+                    *v += rng.random_range(-step..step);
+                }
+                let hints: Vec<Vec<u32>> = vec![
+                    {
+                        let l = dense.nearest(&back, m, radius, &mut near);
+                        near[..l].iter().map(|&i| i as u32).collect()
+                    },
+                    {
+                        let far = random_input(&mut rng);
+                        let l = dense.nearest(&far, m, f64::INFINITY, &mut near);
+                        near[..l].iter().map(|&i| i as u32).collect()
+                    },
+                    (0..m).map(|_| rng.random_range(0..q as u32)).collect(),
+                    (0..m)
+                        .map(|k| if k == 0 { q as u32 + 5 } else { 0 })
+                        .collect(),
+                    (0..m.saturating_sub(1)).map(|k| k as u32).collect(),
+                    plain[..len].iter().map(|&i| i as u32).collect(),
+                ];
+                for (h, hint) in hints.iter().enumerate() {
+                    let l = dense.nearest_hinted(&xs, m, radius, hint, &mut hinted);
+                    assert_eq!(
+                        hinted[..l],
+                        plain[..len],
+                        "lattice {lattice} t {t} hint {h}"
+                    );
+                }
+                tighter += usize::from(hints[0].len() == m);
+            }
+            assert!(
+                tighter > 100,
+                "the nearby hints were used in {tighter} cases"
+            );
         }
     }
 

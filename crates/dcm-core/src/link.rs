@@ -23,13 +23,41 @@ pub struct LinkEval {
     pub mean: f64,
 }
 
-/// One directed link query: transmitter and receiver positions.
+/// One directed link query: transmitter and receiver positions, and which link of the team
+/// it is (a model may keep per-link state to speed up the next query of the same link; the
+/// answer never depends on it).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinkQuery {
     /// Transmitter position x_i.
     pub tx: Vec2,
     /// Receiver position x_j.
     pub rx: Vec2,
+    /// The link's key, `i * n + j` for the team's robots i -> j ([`LinkQuery::NO_LINK`]:
+    /// none, e.g. a map's grid point).
+    pub link: u32,
+}
+
+impl LinkQuery {
+    /// No link key.
+    pub const NO_LINK: u32 = u32::MAX;
+
+    /// A query at `tx`, `rx` with no link key.
+    pub fn at(tx: Vec2, rx: Vec2) -> Self {
+        Self {
+            tx,
+            rx,
+            link: Self::NO_LINK,
+        }
+    }
+
+    /// The query of robot `i`'s transmission to robot `j` of a team of `n`.
+    pub fn of_link(tx: Vec2, rx: Vec2, i: usize, j: usize, n: usize) -> Self {
+        Self {
+            tx,
+            rx,
+            link: u32::try_from(i * n + j).unwrap_or(Self::NO_LINK),
+        }
+    }
 }
 
 /// A model of the connectivity barrier h_ij.
@@ -172,7 +200,7 @@ mod tests {
 
     fn fd_check(model: &mut dyn LinkModel, tx: Vec2, rx: Vec2) {
         let mut o = [LinkEval::default()];
-        model.eval(&[LinkQuery { tx, rx }], &mut o);
+        model.eval(&[LinkQuery::at(tx, rx)], &mut o);
         let e = 1e-6;
         for d in 0..4 {
             let mut a = [tx, rx];
@@ -181,8 +209,8 @@ mod tests {
             b[d / 2][d % 2] -= e;
             let mut oa = [LinkEval::default()];
             let mut ob = [LinkEval::default()];
-            model.eval(&[LinkQuery { tx: a[0], rx: a[1] }], &mut oa);
-            model.eval(&[LinkQuery { tx: b[0], rx: b[1] }], &mut ob);
+            model.eval(&[LinkQuery::at(a[0], a[1])], &mut oa);
+            model.eval(&[LinkQuery::at(b[0], b[1])], &mut ob);
             let fd = (oa[0].h - ob[0].h) / (2.0 * e);
             let an = if d < 2 {
                 o[0].grad_tx[d]
@@ -227,13 +255,7 @@ mod tests {
         let gp = OnlineGp::new(GpParams::default(), 1).unwrap();
         let mut m = GpLinkModel::new(gp, BarrierForm::Paper, 1);
         let mut o = [LinkEval::default()];
-        m.eval(
-            &[LinkQuery {
-                tx: Vec2::zeros(),
-                rx: Vec2::new(1.0, 0.0),
-            }],
-            &mut o,
-        );
+        m.eval(&[LinkQuery::at(Vec2::zeros(), Vec2::new(1.0, 0.0))], &mut o);
         assert!((o[0].h + 25.0).abs() < 1e-12);
     }
 }

@@ -173,7 +173,8 @@ impl Policy {
         }
         let dense = DenseGpLinkModel::new(spec.barrier, points, batch)
             .with_prior(spec.prior, spec.eps)
-            .with_evaluation(evaluation);
+            .with_evaluation(evaluation)
+            .with_links(if points > 1 { n * n } else { 0 });
         let mut planner = StepPlanner::new(n);
         if spec.control.retrace || (spec.control.hold_local && spec.control.commit_tree) {
             planner.reserve_trail(spec.control.retrace_capacity);

@@ -411,8 +411,8 @@ impl StepPlanner {
         self.ranked.resize(2 * m, LinkEval::default());
         if model.ranking_is_exact() {
             for &(i, j) in &self.pairs {
-                self.queries.push(LinkQuery { tx: x[i], rx: x[j] });
-                self.queries.push(LinkQuery { tx: x[j], rx: x[i] });
+                self.queries.push(LinkQuery::of_link(x[i], x[j], i, j, n));
+                self.queries.push(LinkQuery::of_link(x[j], x[i], j, i, n));
             }
             model.eval_ranking(&self.queries, &mut self.ranked);
         } else {
@@ -811,8 +811,8 @@ impl StepPlanner {
         }
         for &key in &self.rank_keys {
             let (i, j) = (key / n, key % n);
-            self.queries.push(LinkQuery { tx: x[i], rx: x[j] });
-            self.queries.push(LinkQuery { tx: x[j], rx: x[i] });
+            self.queries.push(LinkQuery::of_link(x[i], x[j], i, j, n));
+            self.queries.push(LinkQuery::of_link(x[j], x[i], j, i, n));
         }
         self.rank_e.clear();
         self.rank_e.resize(self.queries.len(), LinkEval::default());
@@ -855,14 +855,10 @@ impl StepPlanner {
             let k = self.pair_index[e.a * n + e.b];
             if !self.is_exact[k] {
                 self.pending.push(k);
-                self.pending_q.push(LinkQuery {
-                    tx: x[e.a],
-                    rx: x[e.b],
-                });
-                self.pending_q.push(LinkQuery {
-                    tx: x[e.b],
-                    rx: x[e.a],
-                });
+                self.pending_q
+                    .push(LinkQuery::of_link(x[e.a], x[e.b], e.a, e.b, n));
+                self.pending_q
+                    .push(LinkQuery::of_link(x[e.b], x[e.a], e.b, e.a, n));
             }
         }
         if self.pending.is_empty() {

@@ -239,7 +239,7 @@ pub fn prediction(
     let truth: Vec<f64> = pts.iter().map(|p| env.smooth.rssi(tx, *p) - eps).collect();
     let eval = |gp: &OnlineGp| -> Vec<f64> {
         let mut m = GpLinkModel::new(gp.clone(), form, 512).with_prior(prior, eps);
-        let q: Vec<LinkQuery> = pts.iter().map(|p| LinkQuery { tx, rx: *p }).collect();
+        let q: Vec<LinkQuery> = pts.iter().map(|p| LinkQuery::at(tx, *p)).collect();
         let mut out = vec![LinkEval::default(); q.len()];
         m.eval(&q, &mut out);
         out.iter().map(|e| e.h).collect()

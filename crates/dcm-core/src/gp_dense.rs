@@ -328,8 +328,10 @@ impl DenseGp {
                 let d = tx + (d2 * d2 + d3 * d3);
                 worst = worst.max(if tx > r2 { f64::INFINITY } else { d });
             }
-            // Strictly above: a point at exactly that distance is still found.
-            cap = worst.next_up();
+            // With slack: a subtree's bound (`box_dist2`, summed in another order) may round
+            // a few ulps above the distance of a point inside it, and a point at exactly
+            // that distance must still be found. Any cap above d_m gives the same answer.
+            cap = worst * (1.0 + 1e-9) + f64::MIN_POSITIVE;
         }
         self.nearest_within(xs, m, radius, cap, out)
     }
@@ -1705,6 +1707,124 @@ mod tests {
                 "the nearby hints were used in {tighter} cases"
             );
         }
+    }
+
+    #[test]
+    fn a_hint_equal_to_the_answer_survives_a_bound_that_rounds_above_it() {
+        // A leaf of 16 copies of p (its box is the point) and one of far points; a query
+        // for which the box's bound (summed axis by axis) rounds above the point's distance
+        // (summed in pairs). The answer itself as the hint must still find p.
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut found = 0;
+        for _ in 0..20_000 {
+            let p = random_input(&mut rng);
+            let mut xs = p;
+            for v in &mut xs {
+                *v += rng.random_range(-0.5..0.5);
+            }
+            let d = {
+                let e: Vec<f64> = (0..4).map(|k| p[k] - xs[k]).collect();
+                (e[0] * e[0] + e[1] * e[1]) + (e[2] * e[2] + e[3] * e[3])
+            };
+            if box_dist2(&p, &p, &xs) < d.next_up() {
+                continue;
+            }
+            found += 1;
+            let mut x = vec![p; 16];
+            x.extend((0..16).map(|k| [9.0 + k as f64, 9.0, 9.0, 9.0]));
+            let dense = index_of(&x);
+            let (mut plain, mut hinted) = ([0usize; MAX_LOCAL], [0usize; MAX_LOCAL]);
+            for m in [1, 4, 16] {
+                let len = dense.nearest(&xs, m, f64::INFINITY, &mut plain);
+                assert!(plain[..len].iter().all(|&i| i < 16));
+                let hint: Vec<u32> = plain[..len].iter().map(|&i| i as u32).collect();
+                let l = dense.nearest_hinted(&xs, m, f64::INFINITY, &hint, &mut hinted);
+                assert_eq!(hinted[..l], plain[..len], "m {m}");
+            }
+            if found == 20 {
+                break;
+            }
+        }
+        assert!(found > 0, "no rounding case found");
+    }
+
+    #[test]
+    fn the_link_model_answers_the_same_with_and_without_hints_along_a_walk() {
+        // The planner's case: a team walks (<= 1 cm per step per robot) and every pair's
+        // configuration becomes a data point; the queries are the walk's configurations
+        // (data points themselves) and the next ones. Hinted and cold models give the same
+        // evaluations bit for bit.
+        let n = 4;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut x: Vec<crate::Vec2> = (0..n)
+            .map(|_| crate::Vec2::new(rng.random_range(0.0..2.0), rng.random_range(0.0..2.0)))
+            .collect();
+        let mut gp = OnlineGp::new(
+            GpParams {
+                budget: 600,
+                ..GpParams::default()
+            },
+            n * n,
+        )
+        .unwrap();
+        let mut walk = vec![];
+        for _ in 0..60 {
+            for p in &mut x {
+                *p +=
+                    crate::Vec2::new(rng.random_range(-0.01..0.01), rng.random_range(-0.01..0.01));
+            }
+            for i in 0..n {
+                for j in 0..n {
+                    if i != j {
+                        let xs = link_input(x[i], x[j]);
+                        gp.add(xs, xs[0] - xs[3] + rng.random_range(-1.0..1.0))
+                            .unwrap();
+                    }
+                }
+            }
+            walk.push(x.clone());
+        }
+        let form = BarrierForm::Lcb {
+            beta: 2.0,
+            margin: 0.5,
+        };
+        let local = LocalParams {
+            ranking_points: 32,
+            row_points: 16,
+            ..LocalParams::default()
+        };
+        let mut cold = DenseGpLinkModel::new(form, 700, 8).with_evaluation(local);
+        cold.gp = dense_of(&gp, 700, 8);
+        let mut hinted = cold.clone().with_links(n * n);
+        let (mut a, mut b) = (vec![], vec![]);
+        let mut compared = 0;
+        for conf in walk.iter().chain(walk.iter().rev()) {
+            let mut qs = vec![];
+            for i in 0..n {
+                for j in 0..n {
+                    if i != j {
+                        qs.push(LinkQuery::of_link(conf[i], conf[j], i, j, n));
+                        let d = crate::Vec2::new(0.004, -0.003);
+                        qs.push(LinkQuery::of_link(conf[i] + d, conf[j] - d, i, j, n));
+                    }
+                }
+            }
+            for rank in [true, false] {
+                a.clear();
+                a.resize(qs.len(), LinkEval::default());
+                b.clone_from(&a);
+                if rank {
+                    cold.eval_ranking(&qs, &mut a);
+                    hinted.eval_ranking(&qs, &mut b);
+                } else {
+                    cold.eval(&qs, &mut a);
+                    hinted.eval(&qs, &mut b);
+                }
+                assert_eq!(a, b, "rank {rank}");
+                compared += qs.len();
+            }
+        }
+        assert_eq!(compared, 2 * 120 * 2 * n * (n - 1));
     }
 
     #[test]

@@ -294,10 +294,6 @@ impl DenseGp {
         radius: f64,
         out: &mut [usize; MAX_LOCAL],
     ) -> usize {
-        let m = m.min(MAX_LOCAL);
-        if m == 0 || self.q == 0 {
-            return 0;
-        }
         self.nearest_within(xs, m, radius, f64::INFINITY, out)
     }
 
@@ -321,12 +317,7 @@ impl DenseGp {
             // The hints are m points: the largest of their distances bounds d_m.
             let mut worst: f64 = 0.0;
             for &i in hint {
-                let xi = &self.x[i as usize];
-                let (d0, d1) = (xi[0] - xs[0], xi[1] - xs[1]);
-                let (d2, d3) = (xi[2] - xs[2], xi[3] - xs[3]);
-                let tx = d0 * d0 + d1 * d1;
-                let d = tx + (d2 * d2 + d3 * d3);
-                worst = worst.max(if tx > r2 { f64::INFINITY } else { d });
+                worst = worst.max(search_dist2(&self.x[i as usize], xs, r2));
             }
             // With slack: a subtree's bound (`box_dist2`, summed in another order) may round
             // a few ulps above the distance of a point inside it, and a point at exactly
@@ -373,12 +364,7 @@ impl DenseGp {
             let (s, e) = (n.start as usize, n.end as usize);
             let mut worst = k.worst();
             for (off, xi) in self.kd_x[s..e].iter().enumerate() {
-                // Branch-free distance; outside the transmitter radius counts as infinitely far.
-                let (d0, d1) = (xi[0] - xs[0], xi[1] - xs[1]);
-                let (d2, d3) = (xi[2] - xs[2], xi[3] - xs[3]);
-                let tx = d0 * d0 + d1 * d1;
-                let d = tx + (d2 * d2 + d3 * d3);
-                let d = if tx > k.r2 { f64::INFINITY } else { d };
+                let d = search_dist2(xi, xs, k.r2);
                 if d < worst {
                     k.insert(d, (s + off) as u32);
                     worst = k.worst();
@@ -722,6 +708,18 @@ impl KdNode {
     fn tx_bound(&self, x: &GpInput) -> f64 {
         box_dist2(&self.lo[..2], &self.hi[..2], &x[..2])
     }
+}
+
+/// The search's squared R^4 distance from `xs` to `xi`, branch-free; a point whose
+/// transmitter lies outside the radius (squared: `r2`) counts as infinitely far. The hinted
+/// search bounds with the same function, so its bounds round as the leaves' distances do.
+#[inline(always)]
+fn search_dist2(xi: &GpInput, xs: &GpInput, r2: f64) -> f64 {
+    let (d0, d1) = (xi[0] - xs[0], xi[1] - xs[1]);
+    let (d2, d3) = (xi[2] - xs[2], xi[3] - xs[3]);
+    let tx = d0 * d0 + d1 * d1;
+    let d = tx + (d2 * d2 + d3 * d3);
+    if tx > r2 { f64::INFINITY } else { d }
 }
 
 /// Squared distance from `x` to the box [lo, hi] (per axis, 0 inside).

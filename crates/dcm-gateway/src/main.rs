@@ -172,10 +172,9 @@ fn serve(
         })?;
         got += d.accepted;
         let d = rssi.drain(64, |m| {
-            let Ok(samples) = m.as_slice() else {
+            let Ok(msg) = Readings::of_batch(m) else {
                 return;
             };
-            let msg = Readings::from_samples(m.header().seq, m.header().stamp_ns, samples);
             if let Ok(b) = serde_json::to_vec(&msg) {
                 let _ = readings_pub.put(b).wait();
             }

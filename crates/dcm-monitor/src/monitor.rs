@@ -393,15 +393,11 @@ impl Monitor {
 
     /// An RSSI batch: `/dcm/readings`.
     pub fn on_rssi(&mut self, m: &RssiBatch) {
-        let Ok(samples) = m.as_slice() else {
+        let Ok(msg) = Readings::of_batch(m) else {
             self.counters.invalid += 1;
             return;
         };
-        self.readings(&Readings::from_samples(
-            m.header().seq,
-            m.header().stamp_ns,
-            samples,
-        ));
+        self.readings(&msg);
     }
 
     /// An RSSI batch (from any source): `/dcm/readings`.
@@ -539,13 +535,7 @@ impl Monitor {
             states_seq: s.states_seq,
             rssi_seq: s.rssi_seq,
             rssi_batches: s.rssi_batches,
-            clock_stop: if s.flags & status_flags::DEADLINE_OVERRUN != 0 {
-                Some("deadline".into())
-            } else if s.flags & status_flags::QP_TIME_LIMIT != 0 {
-                Some("qp_time_limit".into())
-            } else {
-                None
-            },
+            clock_stop: Status::clock_stop_of(s.flags),
         };
         let r = self.rec.json(topics::STATUS, t, &status);
         self.wrote(r);

@@ -98,6 +98,25 @@ pub struct Status {
     pub clock_stop: Option<String>,
 }
 
+/// [`Status::clock_stop`] of a tick whose work overran its deadline.
+pub const CLOCK_STOP_DEADLINE: &str = "deadline";
+/// [`Status::clock_stop`] of a tick whose QP stopped at its time limit.
+pub const CLOCK_STOP_QP_TIME_LIMIT: &str = "qp_time_limit";
+
+impl Status {
+    /// The [`Status::clock_stop`] of a controller status with these `status_flags`.
+    pub fn clock_stop_of(flags: u32) -> Option<String> {
+        use dcm_msgs::status_flags::{DEADLINE_OVERRUN, QP_TIME_LIMIT};
+        if flags & DEADLINE_OVERRUN != 0 {
+            Some(CLOCK_STOP_DEADLINE.into())
+        } else if flags & QP_TIME_LIMIT != 0 {
+            Some(CLOCK_STOP_QP_TIME_LIMIT.into())
+        } else {
+            None
+        }
+    }
+}
+
 /// One tree link with its barrier values.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TreeEdge {
@@ -146,11 +165,14 @@ pub struct Readings {
 }
 
 impl Readings {
-    /// The record of one `RssiBatch` message: its sequence number, stamp and samples.
-    pub fn from_samples(seq: u64, t_ns: u64, samples: &[dcm_msgs::RssiSample]) -> Self {
-        Self {
-            t_ns,
-            seq,
+    /// The record of one `RssiBatch` message: its sequence number, stamp and samples (an
+    /// error when its sample count is out of range).
+    pub fn of_batch(m: &dcm_msgs::RssiBatch) -> Result<Self, dcm_msgs::MsgError> {
+        use dcm_msgs::Message;
+        let samples = m.as_slice()?;
+        Ok(Self {
+            t_ns: m.header().stamp_ns,
+            seq: m.header().seq,
             samples: samples
                 .iter()
                 .map(|s| Reading {
@@ -160,7 +182,7 @@ impl Readings {
                     stamp_ns: s.stamp_ns,
                 })
                 .collect(),
-        }
+        })
     }
 }
 

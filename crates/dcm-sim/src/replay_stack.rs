@@ -276,7 +276,7 @@ pub fn replay_stack(rec: &Recording, site: &Site) -> Result<StackReplayReport> {
         if let Some(clock) = &s.clock_stop {
             report.clock_stops += 1;
             if out.mode == CommandMode::Normal {
-                let reason = if clock == "deadline" {
+                let reason = if clock == topics::CLOCK_STOP_DEADLINE {
                     StopReason::Deadline { elapsed_us: 0 }
                 } else {
                     StopReason::Qp(QpOutcome::Timeout)

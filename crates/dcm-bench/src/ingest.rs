@@ -323,8 +323,10 @@ pub fn throughput(env: &Env, sizes: &[usize], seconds: u64) -> Result<Vec<Throug
         let t1 = Instant::now();
         let mut learned = 0u64;
         while t1.elapsed().as_secs_f64() < 2.0 {
-            let Some(rec) = merger.pop() else { break };
-            learner.learn(&rec, &mut sink);
+            let Some((rec, weight)) = merger.pop_weighted() else {
+                break;
+            };
+            learner.learn_weighted(&rec, weight, &mut sink);
             learned += 1;
         }
         let gp_s = t1.elapsed().as_secs_f64();

@@ -49,6 +49,20 @@ pub trait DataRuleExt: Borrow<DataRule> {
         rssi: f64,
         counts: &mut IngestCounts,
     ) -> Result<(), GpError> {
+        self.offer_weighted(gp, tx, rx, rssi, 1, counts)
+    }
+
+    /// [`DataRuleExt::offer`] of the mean `rssi` of `weight` readings taken at (tx, rx)
+    /// ([`OnlineGp::add_weighted`]; counted once).
+    fn offer_weighted(
+        &self,
+        gp: &mut OnlineGp,
+        tx: Vec2,
+        rx: Vec2,
+        rssi: f64,
+        weight: u32,
+        counts: &mut IngestCounts,
+    ) -> Result<(), GpError> {
         let rule: &DataRule = self.borrow();
         if !rssi.is_finite() {
             counts.rejected += 1;
@@ -59,7 +73,7 @@ pub trait DataRuleExt: Borrow<DataRule> {
             return Ok(());
         }
         let (m, _, _) = rule.prior.label_mean(tx, rx, rule.eps);
-        match gp.add(link_input(tx, rx), rssi - rule.eps - m) {
+        match gp.add_weighted(link_input(tx, rx), rssi - rule.eps - m, weight) {
             Ok(Admission::Merged(_)) => counts.merged += 1,
             Ok(Admission::Appended) => counts.appended += 1,
             Ok(Admission::AppendedWithEviction) => {

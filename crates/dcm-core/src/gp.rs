@@ -189,9 +189,18 @@ impl OnlineGp {
 
     /// Offers one sample (X, y). Non-finite values are rejected.
     pub fn add(&mut self, x: GpInput, y: f64) -> Result<Admission, GpError> {
+        self.add_weighted(x, y, 1)
+    }
+
+    /// Offers the mean `y` of `weight` readings taken at X (one reading when `weight` is 1,
+    /// as [`OnlineGp::add`]): the same as offering them one by one where they all merge into
+    /// one point, whose label is their running mean and whose noise variance is
+    /// `noise_var / min(count, count_cap)`. A weight of 0 counts as 1.
+    pub fn add_weighted(&mut self, x: GpInput, y: f64, weight: u32) -> Result<Admission, GpError> {
         if !y.is_finite() || x.iter().any(|v| !v.is_finite()) {
             return Err(GpError::NonFinite);
         }
+        let weight = weight.max(1);
         self.clock += 1;
         let r2 = self.params.merge_radius * self.params.merge_radius;
         let mut best = None;
@@ -204,7 +213,7 @@ impl OnlineGp {
             }
         }
         if let Some(i) = best {
-            self.merge(i, y)?;
+            self.merge(i, y, weight)?;
             return Ok(Admission::Merged(i));
         }
         let evicted = if self.len() == self.params.budget {
@@ -220,7 +229,7 @@ impl OnlineGp {
         } else {
             false
         };
-        self.append(x, y)?;
+        self.append(x, y, weight)?;
         Ok(if evicted {
             Admission::AppendedWithEviction
         } else {
@@ -228,13 +237,13 @@ impl OnlineGp {
         })
     }
 
-    fn merge(&mut self, i: usize, y: f64) -> Result<(), GpError> {
+    fn merge(&mut self, i: usize, y: f64, weight: u32) -> Result<(), GpError> {
         let c = self.count[i];
         let old_noise = self.noise_for(c);
-        let new_noise = self.noise_for(c.saturating_add(1));
-        self.count[i] = c.saturating_add(1);
+        let new_noise = self.noise_for(c.saturating_add(weight));
+        self.count[i] = c.saturating_add(weight);
         let n = f64::from(self.count[i]);
-        self.y[i] += (y - self.y[i]) / n;
+        self.y[i] += (y - self.y[i]) * f64::from(weight) / n;
         self.touched[i] = self.clock;
         self.alpha_dirty = true;
         let delta = old_noise - new_noise;
@@ -257,7 +266,7 @@ impl OnlineGp {
         Ok(())
     }
 
-    fn append(&mut self, x: GpInput, y: f64) -> Result<(), GpError> {
+    fn append(&mut self, x: GpInput, y: f64, weight: u32) -> Result<(), GpError> {
         let q = self.len();
         for (i, xi) in self.x.iter().enumerate() {
             self.col[(i, 0)] = self.sf2 * (-0.5 * dist2(xi, &x) * self.inv_l2).exp();
@@ -271,7 +280,7 @@ impl OnlineGp {
         for i in 0..q {
             ss += self.col[(i, 0)] * self.col[(i, 0)];
         }
-        let d = self.sf2 + self.noise_for(1) - ss;
+        let d = self.sf2 + self.noise_for(weight) - ss;
         if d <= 1e-12 * self.sf2 || !d.is_finite() {
             return Err(GpError::NotPositiveDefinite);
         }
@@ -281,7 +290,7 @@ impl OnlineGp {
         self.l[(q, q)] = d.sqrt();
         self.x.push(x);
         self.y.push(y);
-        self.count.push(1);
+        self.count.push(weight);
         self.touched.push(self.clock);
         self.alpha_dirty = true;
         Ok(())
@@ -518,6 +527,62 @@ mod tests {
             rng.random_range(0.0..2.0),
             rng.random_range(0.0..2.0),
         ]
+    }
+
+    /// A weighted sample is the readings it stands for offered one by one at its input
+    /// (brute force), and its factor is K + diag(noise) built afresh (a fresh
+    /// factorisation), over random weights, appends, merges and evictions.
+    #[test]
+    fn a_weighted_sample_equals_its_readings_offered_one_by_one() {
+        let params = GpParams {
+            budget: 30,
+            merge_radius: 0.05,
+            count_cap: 16,
+            ..GpParams::default()
+        };
+        let mut weighted = OnlineGp::new(params, 8).unwrap();
+        let mut single = OnlineGp::new(params, 8).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut seen: Vec<GpInput> = vec![];
+        for _ in 0..200 {
+            let x = if !seen.is_empty() && rng.random_bool(0.4) {
+                let b = seen[seen.len() - 1 - rng.random_range(0..seen.len().min(8))];
+                [b[0] + 0.01, b[1], b[2] - 0.01, b[3]]
+            } else {
+                rand_input(&mut rng)
+            };
+            seen.push(x);
+            let w = rng.random_range(1..=6u32);
+            let ys: Vec<f64> = (0..w).map(|_| rng.random_range(-8.0..8.0)).collect();
+            let mean = ys.iter().sum::<f64>() / f64::from(w);
+            let a = weighted.add_weighted(x, mean, w).unwrap();
+            let b: Vec<Admission> = ys.iter().map(|&y| single.add(x, y).unwrap()).collect();
+            // The first reading decides append or merge; the rest merge into its point.
+            assert_eq!(std::mem::discriminant(&a), std::mem::discriminant(&b[0]));
+            assert!(b[1..].iter().all(|v| matches!(v, Admission::Merged(_))));
+        }
+        assert_eq!(weighted.len(), single.len());
+        assert_eq!(weighted.counts(), single.counts());
+        for (a, b) in weighted.labels().iter().zip(single.labels()) {
+            assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+        }
+        let q = weighted.len();
+        let l = weighted.cholesky();
+        for i in 0..q {
+            for j in 0..=i {
+                let s: f64 = (0..q).map(|t| l[(i, t)] * l[(j, t)]).sum();
+                let mut k = weighted.kernel(&weighted.inputs()[i], &weighted.inputs()[j]);
+                if i == j {
+                    k += weighted.point_noise(i);
+                }
+                assert!((s - k).abs() < 1e-9, "({i},{j}) {s} vs {k}");
+            }
+        }
+        for _ in 0..10 {
+            let xs = rand_input(&mut rng);
+            let (pa, pb) = (weighted.posterior(&xs), single.posterior(&xs));
+            assert!((pa.mean - pb.mean).abs() < 1e-8 && (pa.var - pb.var).abs() < 1e-8);
+        }
     }
 
     #[test]

@@ -366,8 +366,8 @@ impl Ingest {
         let t0 = Instant::now();
         let mut learned = 0u64;
         let errors_before = self.learner.gp_errors();
-        while let Some(rec) = self.merger.pop() {
-            match self.learner.learn(&rec, &mut self.log) {
+        while let Some((rec, weight)) = self.merger.pop_weighted() {
+            match self.learner.learn_weighted(&rec, weight, &mut self.log) {
                 Verdict::Learned | Verdict::GpFailed => learned += 1,
                 Verdict::BelowPsi | Verdict::Rejected | Verdict::Implausible(_) => {}
             }

@@ -190,8 +190,22 @@ impl Learner {
     /// Persists an accepted record (a reading, or the mean of several of one link) to `sink`,
     /// then offers it to the GP.
     pub fn learn(&mut self, rec: &LogRecord, sink: &mut impl RecordSink) -> Verdict {
+        self.learn_weighted(rec, 1, sink)
+    }
+
+    /// [`Learner::learn`] of a record that is the mean of `weight` readings taken within the
+    /// GP's merge radius of each other ([`crate::merge::LinkMerger::pop_weighted`]): the GP
+    /// learns it as those readings (`OnlineGp::add_weighted`). The log keeps the one mean
+    /// record, so a restart replays it with weight 1 (less certain than the live model, never
+    /// more).
+    pub fn learn_weighted(
+        &mut self,
+        rec: &LogRecord,
+        weight: u32,
+        sink: &mut impl RecordSink,
+    ) -> Verdict {
         sink.append(rec);
-        self.apply(rec)
+        self.apply(rec, weight)
     }
 
     /// Persists an accepted record without offering it to the GP (shutdown: a restart
@@ -216,7 +230,7 @@ impl Learner {
             return Verdict::Implausible(why);
         }
         self.replayed += 1;
-        self.apply(rec)
+        self.apply(rec, 1)
     }
 
     /// alpha = K^-1 y; call once per loop after the samples of the loop, not per sample.
@@ -224,14 +238,15 @@ impl Learner {
         self.gp.refresh();
     }
 
-    fn apply(&mut self, rec: &LogRecord) -> Verdict {
+    fn apply(&mut self, rec: &LogRecord, weight: u32) -> Verdict {
         self.learned += 1;
         let before = self.counts;
-        match self.rule.offer(
+        match self.rule.offer_weighted(
             &mut self.gp,
             rec.tx_vec(),
             rec.rx_vec(),
             rec.rssi(),
+            weight,
             &mut self.counts,
         ) {
             Ok(()) if self.counts.below_psi > before.below_psi => Verdict::BelowPsi,
@@ -295,5 +310,52 @@ mod tests {
         assert_eq!(l.gp().inputs()[1], [2.0, 0.0, 0.0, 1.0]);
         let c = l.counts();
         assert_eq!((c.below_psi, c.rejected, c.appended), (1, 2, 2));
+    }
+
+    /// The merger's weighted samples of standing links teach the GP what their readings
+    /// would one by one (same counts, labels and posterior), log one record per sample, and
+    /// a coarsened sample counts once.
+    #[test]
+    fn weighted_samples_of_standing_links_learn_as_their_readings() {
+        use crate::merge::LinkMerger;
+        let rule = DataRule {
+            eps: -25.0,
+            psi: -30.0,
+            ..DataRule::default()
+        };
+        let params = GpParams {
+            merge_radius: 0.01,
+            count_cap: 64,
+            ..GpParams::default()
+        };
+        let mut merged = Learner::new(rule, params).unwrap();
+        let mut single = Learner::new(rule, params).unwrap();
+        let mut m = LinkMerger::new(2, params.merge_radius);
+        let (mut log_m, mut log_s): (Vec<LogRecord>, Vec<LogRecord>) = (vec![], vec![]);
+        // A standing pair read 9 times while the learner is busy (values exact in f32 and
+        // their mean too), then once more after moving 5 cm.
+        let readings: Vec<LogRecord> = (0..9).map(|k| rec(-20.0 - k as f32, 0.0)).collect();
+        for r in &readings {
+            m.offer(r);
+            single.ingest_record(r, &mut log_s);
+        }
+        while let Some((r, w)) = m.pop_weighted() {
+            merged.learn_weighted(&r, w, &mut log_m);
+        }
+        assert_eq!(log_m.len(), 2); // the first reading, then the mean of 8
+        assert_eq!(merged.gp().counts(), single.gp().counts());
+        assert_eq!(merged.gp().counts(), &[9]);
+        assert!((merged.gp().labels()[0] - single.gp().labels()[0]).abs() < 1e-12);
+        let q = [0.02, 0.0, 0.0, 1.02];
+        let (a, b) = (merged.gp_mut().posterior(&q), single.gp_mut().posterior(&q));
+        assert!((a.mean - b.mean).abs() < 1e-9 && (a.var - b.var).abs() < 1e-9);
+        // A slot whose ends moved beyond the radius while it waited counts once.
+        m.offer(&rec(-21.0, 1.0));
+        m.offer(&rec(-22.0, 1.0));
+        m.offer(&rec(-24.0, 1.05));
+        let (_, w0) = m.pop_weighted().unwrap();
+        let (r, w) = m.pop_weighted().unwrap();
+        assert_eq!((w0, w), (1, 1));
+        assert!((r.rssi() - -23.0).abs() < 1e-6);
     }
 }

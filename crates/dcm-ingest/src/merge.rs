@@ -39,6 +39,92 @@ use std::collections::VecDeque;
 
 use crate::samplelog::LogRecord;
 
+/// A record the merger can hold: one accepted reading of a directed link, or the mean of
+/// several. The ingest merges [`LogRecord`]s (the sample log's f32 RSSI); the simulator
+/// merges its f64 readings through the same slots ([`SimReading`]).
+pub trait MergeRecord: Copy {
+    /// Transmitter and receiver ids.
+    fn link(&self) -> (u16, u16);
+    /// The link input (x_tx, y_tx, x_rx, y_rx).
+    fn input(&self) -> [f64; 4];
+    /// RSSI (dB).
+    fn rssi(&self) -> f64;
+    /// Stamp (ns).
+    fn stamp_ns(&self) -> u64;
+    /// The mean record of several readings of link `tx -> rx`.
+    fn mean(tx: u16, rx: u16, stamp_ns: u64, rssi: f64, input: [f64; 4]) -> Self;
+}
+
+impl MergeRecord for LogRecord {
+    fn link(&self) -> (u16, u16) {
+        (self.tx, self.rx)
+    }
+    fn input(&self) -> [f64; 4] {
+        [
+            self.tx_pos[0],
+            self.tx_pos[1],
+            self.rx_pos[0],
+            self.rx_pos[1],
+        ]
+    }
+    fn rssi(&self) -> f64 {
+        LogRecord::rssi(self)
+    }
+    fn stamp_ns(&self) -> u64 {
+        self.stamp_ns
+    }
+    fn mean(tx: u16, rx: u16, stamp_ns: u64, rssi: f64, x: [f64; 4]) -> Self {
+        LogRecord {
+            stamp_ns,
+            tx,
+            rx,
+            rssi_db: rssi as f32,
+            tx_pos: [x[0], x[1]],
+            rx_pos: [x[2], x[3]],
+        }
+    }
+}
+
+/// A simulated reading (f64 RSSI, the simulator's step as its stamp), merged by the same
+/// slots as the ingest's records.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SimReading {
+    /// Transmitter id.
+    pub tx: u16,
+    /// Receiver id.
+    pub rx: u16,
+    /// Stamp (ns).
+    pub stamp_ns: u64,
+    /// RSSI (dB).
+    pub rssi: f64,
+    /// The link input (x_tx, y_tx, x_rx, y_rx).
+    pub input: [f64; 4],
+}
+
+impl MergeRecord for SimReading {
+    fn link(&self) -> (u16, u16) {
+        (self.tx, self.rx)
+    }
+    fn input(&self) -> [f64; 4] {
+        self.input
+    }
+    fn rssi(&self) -> f64 {
+        self.rssi
+    }
+    fn stamp_ns(&self) -> u64 {
+        self.stamp_ns
+    }
+    fn mean(tx: u16, rx: u16, stamp_ns: u64, rssi: f64, input: [f64; 4]) -> Self {
+        SimReading {
+            tx,
+            rx,
+            stamp_ns,
+            rssi,
+            input,
+        }
+    }
+}
+
 /// A sum of readings of one link.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct Acc {
@@ -52,33 +138,44 @@ struct Acc {
     sum_rssi: f64,
     /// Newest stamp.
     stamp_ns: u64,
+    /// Some reading was further than the merge radius from the first one.
+    coarse: bool,
 }
 
 impl Acc {
-    fn start(rec: &LogRecord) -> Self {
-        let x = input(rec);
+    fn start<R: MergeRecord>(rec: &R) -> Self {
+        let x = rec.input();
         Self {
             count: 1,
             anchor: x,
             sum_pos: x,
             sum_rssi: rec.rssi(),
-            stamp_ns: rec.stamp_ns,
+            stamp_ns: rec.stamp_ns(),
+            coarse: false,
         }
     }
 
-    fn add(&mut self, rec: &LogRecord) {
-        let x = input(rec);
+    /// The weight of the sample for the GP: its readings when they all lie within the merge
+    /// radius of the first one (the GP would have merged them into one point one by one),
+    /// else 1 (a coarsened mean stands for a stretch of the link's path, not for repeated
+    /// readings at one input).
+    fn weight(&self) -> u32 {
+        if self.coarse { 1 } else { self.count.max(1) }
+    }
+
+    fn add<R: MergeRecord>(&mut self, rec: &R) {
+        let x = rec.input();
         for (s, v) in self.sum_pos.iter_mut().zip(x) {
             *s += v;
         }
         self.count = self.count.saturating_add(1);
         self.sum_rssi += rec.rssi();
-        self.stamp_ns = self.stamp_ns.max(rec.stamp_ns);
+        self.stamp_ns = self.stamp_ns.max(rec.stamp_ns());
     }
 
     /// Squared 4-D distance of `rec`'s link input from the anchor.
-    fn d2(&self, rec: &LogRecord) -> f64 {
-        let x = input(rec);
+    fn d2<R: MergeRecord>(&self, rec: &R) -> f64 {
+        let x = rec.input();
         self.anchor
             .iter()
             .zip(x)
@@ -87,38 +184,41 @@ impl Acc {
     }
 
     /// The mean record (a single reading is returned exactly as it came).
-    fn record(&self, tx: u16, rx: u16, single: Option<LogRecord>) -> LogRecord {
+    fn record<R: MergeRecord>(&self, tx: u16, rx: u16, single: Option<R>) -> R {
         if let Some(r) = single {
             return r;
         }
         let n = f64::from(self.count.max(1));
-        let m = |i: usize| self.sum_pos[i] / n;
-        LogRecord {
-            stamp_ns: self.stamp_ns,
-            tx,
-            rx,
-            rssi_db: (self.sum_rssi / n) as f32,
-            tx_pos: [m(0), m(1)],
-            rx_pos: [m(2), m(3)],
+        let mut x = [0.0; 4];
+        for (xi, s) in x.iter_mut().zip(self.sum_pos) {
+            *xi = s / n;
         }
+        R::mean(tx, rx, self.stamp_ns, self.sum_rssi / n, x)
     }
 }
 
-fn input(rec: &LogRecord) -> [f64; 4] {
-    [rec.tx_pos[0], rec.tx_pos[1], rec.rx_pos[0], rec.rx_pos[1]]
-}
-
 /// One link's slots.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-struct Link {
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Link<R> {
     /// The sample waiting for the learner (count 0: none).
     ready: Acc,
     /// The ready sample's reading when it holds exactly one (kept bit-exact).
-    ready_single: Option<LogRecord>,
+    ready_single: Option<R>,
     /// Readings that arrived while `ready` was waiting.
     open: Acc,
     /// The open slot's reading when it holds exactly one.
-    open_single: Option<LogRecord>,
+    open_single: Option<R>,
+}
+
+impl<R> Default for Link<R> {
+    fn default() -> Self {
+        Self {
+            ready: Acc::default(),
+            ready_single: None,
+            open: Acc::default(),
+            open_single: None,
+        }
+    }
 }
 
 /// What the merger did, in readings (accepted by the data rule) and merged samples.
@@ -146,18 +246,19 @@ impl MergeCounts {
     }
 }
 
-/// Per-link slots and the queue of links with a ready sample.
+/// Per-link slots and the queue of links with a ready sample (of [`LogRecord`]s in the
+/// ingest, of [`SimReading`]s in the simulator).
 #[derive(Debug, Clone)]
-pub struct LinkMerger {
+pub struct LinkMerger<R: MergeRecord = LogRecord> {
     n: usize,
     radius2: f64,
-    links: Vec<Link>,
+    links: Vec<Link<R>>,
     queue: VecDeque<u32>,
     pending_readings: u64,
     counts: MergeCounts,
 }
 
-impl LinkMerger {
+impl<R: MergeRecord> LinkMerger<R> {
     /// Slots for the directed links among `n_robots` robots; readings whose link inputs are
     /// within `radius` (m, 4-D) of an open slot's first reading merge without coarsening.
     pub fn new(n_robots: usize, radius: f64) -> Self {
@@ -193,9 +294,10 @@ impl LinkMerger {
     }
 
     /// Takes one accepted reading.
-    pub fn offer(&mut self, rec: &LogRecord) {
+    pub fn offer(&mut self, rec: &R) {
         self.counts.offered += 1;
-        let (tx, rx) = (usize::from(rec.tx), usize::from(rec.rx));
+        let (tx, rx) = rec.link();
+        let (tx, rx) = (usize::from(tx), usize::from(rx));
         let k = tx * self.n + rx;
         let (true, true, Ok(k32)) = (tx < self.n, rx < self.n, u32::try_from(k)) else {
             self.counts.refused += 1;
@@ -219,6 +321,7 @@ impl LinkMerger {
                 self.counts.merged += 1;
             } else {
                 self.counts.coarsened += 1;
+                link.open.coarse = true;
             }
             link.open.add(rec);
             link.open_single = None;
@@ -226,7 +329,14 @@ impl LinkMerger {
     }
 
     /// The oldest ready sample, if any; the link's open slot (if any) becomes ready.
-    pub fn pop(&mut self) -> Option<LogRecord> {
+    pub fn pop(&mut self) -> Option<R> {
+        self.pop_weighted().map(|(r, _)| r)
+    }
+
+    /// [`LinkMerger::pop`] with the sample's weight for the GP
+    /// (`dcm_core::gp::OnlineGp::add_weighted`): the number of readings it merges when they
+    /// all lie within the merge radius of its first one, else 1.
+    pub fn pop_weighted(&mut self) -> Option<(R, u32)> {
         let k = self.queue.pop_front()?;
         let k = usize::try_from(k).ok()?;
         let n = self.n.max(1);
@@ -236,6 +346,7 @@ impl LinkMerger {
         );
         let link = self.links.get_mut(k)?;
         let out = link.ready.record(tx, rx, link.ready_single);
+        let weight = link.ready.weight();
         let c = u64::from(link.ready.count);
         self.counts.emitted += 1;
         self.counts.emitted_readings += c;
@@ -249,12 +360,12 @@ impl LinkMerger {
         {
             self.queue.push_back(k32);
         }
-        Some(out)
+        Some((out, weight))
     }
 
     /// Hands every waiting sample to `f` (ready ones first, then the open slots behind them),
     /// leaving the merger empty: at shutdown nothing stays behind.
-    pub fn drain_all(&mut self, mut f: impl FnMut(&LogRecord)) {
+    pub fn drain_all(&mut self, mut f: impl FnMut(&R)) {
         while let Some(r) = self.pop() {
             f(&r);
         }
@@ -335,6 +446,39 @@ mod tests {
         assert_eq!(m.counts().refused, 2);
         assert_eq!(m.pop(), None);
         assert_eq!(m.counts().accounted(0), 2);
+    }
+
+    #[test]
+    fn simulated_readings_merge_in_f64_through_the_same_slots() {
+        let r = |t: u64, rssi: f64, x: f64| SimReading {
+            tx: 1,
+            rx: 0,
+            stamp_ns: t,
+            rssi,
+            input: [x, 0.0, 0.0, 1.0],
+        };
+        let mut m = LinkMerger::<SimReading>::new(2, 0.05);
+        let first = r(1, -20.123_456_789_012_3, 0.0);
+        m.offer(&first);
+        m.offer(&r(2, -21.0, 0.5));
+        m.offer(&r(3, -22.1, 0.51));
+        // A single reading comes out bit-exact (no f32 on the way).
+        assert_eq!(m.pop_weighted(), Some((first, 1)));
+        // Two readings 1 cm apart, within the radius: the GP weighs their mean as two.
+        let (s, w) = m.pop_weighted().unwrap();
+        assert_eq!(w, 2);
+        assert_eq!((s.tx, s.rx, s.stamp_ns), (1, 0, 3));
+        assert_eq!(s.rssi, (-21.0 + -22.1) / 2.0);
+        assert_eq!(s.input[0], (0.5 + 0.51) / 2.0);
+        assert_eq!(m.pop(), None);
+        assert_eq!((m.counts().merged, m.counts().emitted_readings), (1, 3));
+        // A slot with a reading beyond the radius is a coarsened mean: weight 1.
+        m.offer(&r(4, -20.0, 0.0));
+        m.offer(&r(5, -21.0, 0.0));
+        m.offer(&r(6, -22.0, 0.01));
+        m.offer(&r(7, -23.0, 0.2));
+        assert_eq!(m.pop_weighted().map(|(_, w)| w), Some(1));
+        assert_eq!(m.pop_weighted().map(|(s, w)| (s.stamp_ns, w)), Some((7, 1)));
     }
 
     /// Hands out one sample and checks it against the brute-force record of its link's

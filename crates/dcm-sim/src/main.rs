@@ -3,7 +3,8 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use dcm_sim::run::{
-    DEFAULT_PUBLISH_HZ, RunMethod, build_env_with, run_recorded, run_with, truth_of,
+    DEFAULT_LEARN_RATE, DEFAULT_PUBLISH_HZ, RunMethod, SimIngest, build_env_with, run_recorded,
+    run_with, truth_of,
 };
 use dcm_sim::{csv, plot, sweep};
 use dcm_world::World;
@@ -23,6 +24,11 @@ struct Cli {
     /// `ingest.publish_hz`).
     #[arg(long, global = true, default_value_t = DEFAULT_PUBLISH_HZ)]
     publish_hz: f64,
+    /// GP updates per simulated second of the simulated ingest (what the ingest process learns
+    /// on the reference machine); faster readings are merged per link as the ingest merges
+    /// them. 0: learn every accepted reading at once.
+    #[arg(long, global = true, default_value_t = DEFAULT_LEARN_RATE)]
+    learn_rate: f64,
     /// Another interpolation of the same data as the smooth truth: the kernel bandwidths
     /// over transmitter and receiver positions, in metres (`BW_TX,BW_RX`; default 0.2,0.1).
     /// The readings, the oracle, the random starts and the judge all use it.
@@ -232,6 +238,10 @@ fn replay(mcap: &std::path::Path, drop_models: bool, site: Option<&std::path::Pa
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
+    let ingest = SimIngest {
+        publish_hz: cli.publish_hz,
+        learn_rate: cli.learn_rate,
+    };
     if let Cmd::Replay {
         mcap,
         drop_models,
@@ -284,7 +294,7 @@ fn main() -> Result<()> {
                     Some(p) => Some(p.clone()),
                 };
                 let r = match &path {
-                    None => run_with(&env, &s, m, cli.publish_hz)?,
+                    None => run_with(&env, &s, m, ingest)?,
                     Some(p) => {
                         let setup = dcm_sim::record::setup_of(
                             &s,
@@ -301,7 +311,7 @@ fn main() -> Result<()> {
                             &s,
                             &setup,
                         )?;
-                        let r = run_recorded(&env, &s, m, cli.publish_hz, &mut sink)?;
+                        let r = run_recorded(&env, &s, m, ingest, &mut sink)?;
                         let files = sink.finish()?;
                         let bytes: u64 = files
                             .iter()
@@ -393,14 +403,7 @@ fn main() -> Result<()> {
                 };
                 let e = wenv.as_ref().unwrap_or(&env);
                 t.extend(sweep::sweep(
-                    &name,
-                    e,
-                    &s,
-                    &sizes,
-                    trials,
-                    &methods,
-                    threads,
-                    cli.publish_hz,
+                    &name, e, &s, &sizes, trials, &methods, threads, ingest,
                 )?);
             }
             let rows = sweep::aggregate(&t, s.control.r_s);

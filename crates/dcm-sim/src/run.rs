@@ -14,6 +14,7 @@ use dcm_core::policy::{
 };
 use dcm_core::qp::QpOutcome;
 use dcm_core::step::StepReport;
+use dcm_ingest::merge::{LinkMerger, MergeCounts, SimReading};
 use dcm_world::scenario::{Scenario, strong_adjacency};
 use dcm_world::{NearestTruth, OccupancyMap, ReadingModel, RssiField, SmoothTruth};
 use rand::SeedableRng;
@@ -120,6 +121,82 @@ impl RunMethod {
 /// time.
 pub const DEFAULT_PUBLISH_HZ: f64 = 2.0;
 
+/// The simulator's default learning rate (GP updates per simulated second): what the ingest
+/// process learns at Q = 1000 on the 2-core reference machine (1,100-1,600 samples/s measured
+/// by `dcm-bench ingest-throughput`, the lower end rounded down). Readings that arrive faster
+/// wait in the ingest's per-link slots and are merged there ([`dcm_ingest::merge`]), exactly
+/// as in the deployed ingest; a team whose accepted readings fit in the rate (5 robots: at
+/// most 20 per step, 50 allowed at 20 Hz) learns every reading unmerged, in order.
+pub const DEFAULT_LEARN_RATE: f64 = 1000.0;
+
+/// How the simulated ingest feeds the planner: the model publish rate, and the learning rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimIngest {
+    /// Model snapshots per simulated second (the site's `ingest.publish_hz`).
+    pub publish_hz: f64,
+    /// GP updates per simulated second (0: every accepted reading is learned at once, the
+    /// learner never falls behind).
+    pub learn_rate: f64,
+}
+
+impl Default for SimIngest {
+    fn default() -> Self {
+        Self {
+            publish_hz: DEFAULT_PUBLISH_HZ,
+            learn_rate: DEFAULT_LEARN_RATE,
+        }
+    }
+}
+
+impl SimIngest {
+    /// Checks the rates.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(
+            self.publish_hz.is_finite() && self.publish_hz > 0.0,
+            "publish rate must be > 0"
+        );
+        anyhow::ensure!(
+            self.learn_rate.is_finite() && self.learn_rate >= 0.0,
+            "learning rate must be >= 0 (0: unlimited)"
+        );
+        Ok(())
+    }
+}
+
+/// The learning budget of the simulated ingest: a credit of GP updates that grows by
+/// `learn_rate * dt` per step and is spent one per merged sample learned; unspent credit
+/// carries over by at most one update (an idle learner does not bank a burst).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LearnBudget {
+    per_step: f64,
+    credit: f64,
+}
+
+impl LearnBudget {
+    /// The budget of `rate` updates per second at step `dt` (rate 0: unlimited).
+    pub fn new(rate: f64, dt: f64) -> Self {
+        Self {
+            per_step: if rate > 0.0 { rate * dt } else { f64::INFINITY },
+            credit: 0.0,
+        }
+    }
+
+    /// Starts a step.
+    pub fn start_step(&mut self) {
+        self.credit = (self.credit.min(1.0) + self.per_step).max(0.0);
+    }
+
+    /// Takes one update if the credit allows it.
+    pub fn take(&mut self) -> bool {
+        if self.credit >= 1.0 {
+            self.credit -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+}
+
 /// What the world provides to a run (built once, shared by every run).
 pub struct Env {
     /// The occupancy map.
@@ -185,6 +262,10 @@ pub struct RunResult {
     /// The disc radius of a [`RunMethod::MCCST_SAFE`] run that kept the true graph (None:
     /// no disc did, or another method).
     pub safe_range: Option<f64>,
+    /// What the simulated ingest's per-link slots did (DCM; zero for the others).
+    pub merge: MergeCounts,
+    /// Accepted readings still waiting in the slots at the end (DCM).
+    pub readings_pending: u64,
 }
 
 /// Summary metrics of a run (the sweep's table).
@@ -345,17 +426,17 @@ impl StepSink for NoSink {
 /// Runs `scenario` with `method` for `scenario.steps` steps; DCM's deployed planner gets
 /// its learner's GP as a snapshot [`DEFAULT_PUBLISH_HZ`] times per simulated second.
 pub fn run(env: &Env, scenario: &Scenario, method: RunMethod) -> anyhow::Result<RunResult> {
-    run_with(env, scenario, method, DEFAULT_PUBLISH_HZ)
+    run_with(env, scenario, method, SimIngest::default())
 }
 
-/// [`run`] with the model publish rate `publish_hz` (snapshots per simulated second).
+/// [`run`] with the simulated ingest's rates.
 pub fn run_with(
     env: &Env,
     scenario: &Scenario,
     method: RunMethod,
-    publish_hz: f64,
+    ingest: SimIngest,
 ) -> anyhow::Result<RunResult> {
-    run_recorded(env, scenario, method, publish_hz, &mut NoSink)
+    run_recorded(env, scenario, method, ingest, &mut NoSink)
 }
 
 /// [`run_with`], showing every snapshot and step to `sink`.
@@ -363,13 +444,11 @@ pub fn run_recorded(
     env: &Env,
     scenario: &Scenario,
     method: RunMethod,
-    publish_hz: f64,
+    ingest: SimIngest,
     sink: &mut dyn StepSink,
 ) -> anyhow::Result<RunResult> {
-    anyhow::ensure!(
-        publish_hz.is_finite() && publish_hz > 0.0,
-        "publish rate must be > 0"
-    );
+    ingest.validate()?;
+    let publish_hz = ingest.publish_hz;
     let n = scenario.robots.len();
     let mut x = scenario.starts();
     let goals = scenario.goals();
@@ -388,6 +467,10 @@ pub fn run_recorded(
         ),
         Method::Mccst | Method::Oracle => None,
     };
+    // The ingest's reading-rate policy: accepted readings wait in per-link slots, and the
+    // learner takes at most its rate of merged samples per simulated second.
+    let mut merger = LinkMerger::<SimReading>::new(n, scenario.gp.merge_radius);
+    let mut budget = LearnBudget::new(ingest.learn_rate, scenario.dt);
     let mut snapshot = PackedGpBuf::default();
     let mut snapshot_seq = 0u64;
     let mut snapshot_stamp = 0u64;
@@ -424,18 +507,43 @@ pub fn run_recorded(
         // 2. Data (DCM): the learner, and its publication to the deployed planner.
         let t_gp0 = Instant::now();
         if let Some(m) = learner.as_mut() {
+            // The data rule first (the ingest's `Learner::admit`), then the slots.
             for i in 0..n {
                 for j in 0..n {
-                    if i != j {
-                        scenario.data.offer(
-                            &mut m.gp,
-                            x[i],
-                            x[j],
-                            readings[i * n + j],
-                            &mut counts,
-                        )?;
+                    let r = readings[i * n + j];
+                    if i == j {
+                        continue;
+                    }
+                    if !r.is_finite() {
+                        counts.rejected += 1;
+                    } else if r < scenario.data.psi {
+                        counts.below_psi += 1;
+                    } else {
+                        let (tx, rx) = (x[i], x[j]);
+                        merger.offer(&SimReading {
+                            tx: u16::try_from(i).unwrap_or(u16::MAX),
+                            rx: u16::try_from(j).unwrap_or(u16::MAX),
+                            stamp_ns: now_ns,
+                            rssi: r,
+                            input: [tx.x, tx.y, rx.x, rx.y],
+                        });
                     }
                 }
+            }
+            budget.start_step();
+            while merger.ready_links() > 0 && budget.take() {
+                let Some((s, weight)) = merger.pop_weighted() else {
+                    break;
+                };
+                let [a, b, c, d] = s.input;
+                scenario.data.offer_weighted(
+                    &mut m.gp,
+                    Vec2::new(a, b),
+                    Vec2::new(c, d),
+                    s.rssi,
+                    weight,
+                    &mut counts,
+                )?;
             }
             m.gp.refresh();
             if step == 0 {
@@ -555,6 +663,8 @@ pub fn run_recorded(
         gp_last: learner.map(|m| m.gp),
         final_x: x,
         safe_range: None,
+        merge: *merger.counts(),
+        readings_pending: merger.pending_readings(),
     })
 }
 
@@ -567,12 +677,12 @@ pub fn run_method(
     env: &Env,
     scenario: &Scenario,
     method: RunMethod,
-    publish_hz: f64,
+    ingest: SimIngest,
 ) -> anyhow::Result<RunResult> {
     if method.method == Method::Mccst && method.range == 0.0 {
         return largest_safe_disc(env, scenario).map(|(_, r)| r);
     }
-    run_with(env, scenario, method, publish_hz)
+    run_with(env, scenario, method, ingest)
 }
 
 /// The restated comparison of the paper's MCCST (issue "progress where it is safe"): the
@@ -584,7 +694,7 @@ pub fn largest_safe_disc(
 ) -> anyhow::Result<(Option<f64>, RunResult)> {
     let mut last = None;
     for r in DISC_SEARCH {
-        let mut run = run_with(env, scenario, RunMethod::mccst(r), DEFAULT_PUBLISH_HZ)?;
+        let mut run = run_with(env, scenario, RunMethod::mccst(r), SimIngest::default())?;
         let safe = run.summary().disconnected_steps_smooth == 0;
         run.method = RunMethod::MCCST_SAFE;
         run.safe_range = safe.then_some(r);
@@ -659,5 +769,60 @@ impl LinkModel for OracleLinkModel<'_> {
                 (f(q.tx, q.rx + ey) - f(q.tx, q.rx - ey)) / (2.0 * d),
             );
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Brute force: the number of updates a budget allows in each of `steps` steps when
+    /// `demand` samples wait in every step.
+    fn allowed(rate: f64, dt: f64, demand: usize, steps: usize) -> Vec<usize> {
+        let mut b = LearnBudget::new(rate, dt);
+        (0..steps)
+            .map(|_| {
+                b.start_step();
+                (0..demand).take_while(|_| b.take()).count()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_learning_budget_is_its_rate_over_time_without_bursts() {
+        // 1000 /s at 20 Hz: 50 per step whatever waits beyond.
+        assert!(allowed(1000.0, 0.05, 2450, 20).iter().all(|&k| k == 50));
+        // A demand below the budget is learned whole.
+        assert!(allowed(1000.0, 0.05, 20, 20).iter().all(|&k| k == 20));
+        // A fractional rate averages out: 7.5 per step -> 7, 8, 7, 8, ...
+        let a = allowed(150.0, 0.05, 100, 40);
+        assert_eq!(a.iter().sum::<usize>(), 300);
+        assert!(a.iter().all(|&k| k == 7 || k == 8));
+        // Idle steps do not bank a burst: after 10 idle steps, one step's worth (+1 carry).
+        let mut b = LearnBudget::new(1000.0, 0.05);
+        for _ in 0..10 {
+            b.start_step();
+        }
+        b.start_step();
+        assert_eq!((0..1000).take_while(|_| b.take()).count(), 51);
+        // Rate 0: unlimited.
+        assert!(allowed(0.0, 0.05, 5000, 3).iter().all(|&k| k == 5000));
+    }
+
+    #[test]
+    fn bad_rates_are_refused() {
+        for (p, l) in [
+            (0.0, 1.0),
+            (f64::NAN, 1.0),
+            (2.0, -1.0),
+            (2.0, f64::INFINITY),
+        ] {
+            let ingest = SimIngest {
+                publish_hz: p,
+                learn_rate: l,
+            };
+            assert!(ingest.validate().is_err(), "{p} {l}");
+        }
+        assert!(SimIngest::default().validate().is_ok());
     }
 }

@@ -1,7 +1,7 @@
 //! The team-size sweep (Sec. IV-B, Fig. qua): seeded random strongly connected teams with
 //! random task places, every method on the same teams, summarised per team size.
 
-use crate::run::{Env, RunMethod, Summary, run_method};
+use crate::run::{Env, RunMethod, SimIngest, Summary, run_method};
 use anyhow::{Context, Result};
 use dcm_world::scenario::{Scenario, ScenarioExt, random_team};
 use rand::SeedableRng;
@@ -162,7 +162,7 @@ pub fn sweep(
     trials: usize,
     methods: &[RunMethod],
     threads: usize,
-    publish_hz: f64,
+    ingest: SimIngest,
 ) -> Result<Vec<Trial>> {
     // Teams are drawn up front, sequentially, so the result does not depend on threads.
     let mut jobs = vec![];
@@ -188,7 +188,7 @@ pub fn sweep(
                         Err(_) => None,
                     };
                     let Some((n, t, m, s)) = job else { break };
-                    match run_method(env, &s, m, publish_hz) {
+                    match run_method(env, &s, m, ingest) {
                         Ok(r) => {
                             let summary = r.summary();
                             if let Ok(mut res) = results.lock() {

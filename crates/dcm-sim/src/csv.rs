@@ -14,7 +14,7 @@ pub fn write(run: &RunResult, dt: f64, path: &Path) -> anyhow::Result<()> {
     for i in 0..n {
         let _ = write!(s, ",x{i},y{i},uref_x{i},uref_y{i},u_x{i},u_y{i}");
     }
-    s.push_str(",d_min_robots,d_min_obstacles,lambda2_smooth,lambda2_nearest,perturbation,gp_size,samples_total,qp_outcome,recovery_slack,spanning,tree,min_tree_h,rows_collision,rows_obstacle,rows_connectivity,t_gp_ms,t_links_ms,t_tree_ms,t_qp_ms,goal_dist,tree_truth_margin,false_certified,task_held\n");
+    s.push_str(",d_min_robots,d_min_obstacles,lambda2_smooth,lambda2_nearest,perturbation,gp_size,samples_total,qp_outcome,recovery_slack,spanning,tree,min_tree_h,rows_collision,rows_obstacle,rows_connectivity,t_gp_ms,t_links_ms,t_tree_ms,t_qp_ms,goal_dist,tree_truth_margin,false_certified,task_held,uncertified_tree_links\n");
     for r in &run.records {
         let _ = write!(s, "{},{:.3}", r.step, r.step as f64 * dt);
         for i in 0..n {
@@ -33,7 +33,7 @@ pub fn write(run: &RunResult, dt: f64, path: &Path) -> anyhow::Result<()> {
         let t = &r.report.times;
         let _ = writeln!(
             s,
-            ",{:.5},{:.5},{:.5},{:.5},{:.6},{},{},{},{:.5},{},{},{:.4},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{},{}",
+            ",{:.5},{:.5},{:.5},{:.5},{:.6},{},{},{},{:.5},{},{},{:.4},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{},{},{}",
             r.d_min_robots,
             r.d_min_obstacles,
             r.lambda2_smooth,
@@ -56,7 +56,12 @@ pub fn write(run: &RunResult, dt: f64, path: &Path) -> anyhow::Result<()> {
             r.goal_dist,
             r.tree_truth_margin,
             r.false_certified,
-            u8::from(r.report.task_held)
+            u8::from(r.report.task_held),
+            r.report
+                .tree_h
+                .iter()
+                .filter(|(a, b)| *a < 0.0 || *b < 0.0)
+                .count()
         );
     }
     let mut f = std::fs::File::create(path)?;

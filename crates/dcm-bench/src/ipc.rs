@@ -1,6 +1,6 @@
 //! Benchmark 4: IPC between two processes — one hop and a state -> command round trip over
-//! iceoryx2 (the dcm-msgs ports: a `RobotStates` of 3616 bytes one way, a `WheelCommands` of
-//! 552 bytes back), with a UDP-over-loopback round trip of the same payload sizes in the same
+//! iceoryx2 (the dcm-msgs ports: a `RobotStates` of 7200 bytes one way, a `WheelCommands` of
+//! 1064 bytes back), with a UDP-over-loopback round trip of the same payload sizes in the same
 //! run as the reference.
 //!
 //! The peer is this program itself, started as a separate process with the hidden

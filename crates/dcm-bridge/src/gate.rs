@@ -521,7 +521,7 @@ mod tests {
             GateDecision::StopAll(StopCause::Invalid)
         );
         let mut m = normal(T0);
-        m.count = 65;
+        m.count = (dcm_msgs::MAX_ROBOTS + 1) as _;
         assert_eq!(
             gate().decide(T0, Some(&m)),
             GateDecision::StopAll(StopCause::Invalid)

@@ -385,7 +385,7 @@ fn foreign_sources_wrong_ids_and_garbage_are_dropped_and_counted() {
 fn oversized_datagram_is_rejected_not_truncated_into_a_packet() {
     let mut h = Harness::start("oversize", 250);
     let bridge = h.bridge;
-    // A valid telemetry followed by junk: 600 bytes.
+    // A valid telemetry followed by junk: longer than any datagram a receiver accepts.
     let p = dcm_wire::Packet::new(
         dcm_wire::Header {
             robot_id: 0,
@@ -394,9 +394,9 @@ fn oversized_datagram_is_rejected_not_truncated_into_a_packet() {
         },
         Message::Telemetry(plain_telemetry(1.0)),
     );
-    let mut buf = [0u8; 600];
+    let mut buf = [0u8; MAX_PACKET + 88];
     let n = encode(&p, &mut buf[..MAX_PACKET]).expect("encode");
-    assert!(n < 600);
+    assert!(n < MAX_PACKET);
     h.robots[0].sock.send_to(&buf, bridge).expect("send");
     h.pump_for(100 * MS, |_| {});
     let c = h.stop();

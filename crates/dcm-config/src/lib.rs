@@ -214,8 +214,8 @@ impl Default for PlausibilityConfig {
 /// Upper bounds of the site's size and time keys (`docs/CONFIG.md` gives the reason of
 /// each). Every daemon refuses a site beyond one of them.
 pub mod bounds {
-    /// Most robots of a site (the IPC messages hold 64).
-    pub const MAX_SITE_ROBOTS: usize = 64;
+    /// Most robots of a site (the IPC messages hold 128, a Telemetry packet 127 peers).
+    pub const MAX_SITE_ROBOTS: usize = 128;
     /// Longest command timeout and command validity (ms): at the Khepera IV's ~1 m/s a robot
     /// driving blind for longer than this covers 5 m, more than the arena.
     pub const MAX_COMMAND_MS: u64 = 5000;
@@ -229,7 +229,7 @@ pub mod bounds {
     pub const MAX_PUBLISH_HZ: f64 = 100.0;
     /// Longest pairing gap (ms): a pose 5 s from its reading is up to 5 m off.
     pub const MAX_PAIRING_GAP_MS: u64 = 5000;
-    /// Longest pose history (entries per robot; 64 robots x 16384 x 32 B = 32 MiB).
+    /// Longest pose history (entries per robot; 128 robots x 16384 x 32 B = 64 MiB).
     pub const MAX_POSE_HISTORY: usize = 16_384;
     /// Largest sample log (MiB): 16 GiB, ~11 h at 20 robots before the first compaction, and
     /// a replay of a full log at start-up of a few minutes.
@@ -396,7 +396,7 @@ impl Site {
         let c = &self.config;
         let n = c.robots.len();
         if n == 0 || n > MAX_ROBOTS.min(bounds::MAX_SITE_ROBOTS) {
-            return Err(self.invalid("robots", "need 1..=64 robots"));
+            return Err(self.invalid("robots", "need 1..=128 robots"));
         }
         if n != self.scenario.robots.len() {
             return Err(self.invalid(

@@ -87,7 +87,7 @@ pub struct Controller {
     ipc_errors: u64,
     tasks_rejected: u64,
     /// The team robots absent at the last tick (`TickOutput::absent`).
-    last_absent: u64,
+    last_absent: u128,
     overruns: u64,
     last_stop: Option<&'static str>,
     /// Task holds for the log ([`HELD_WARN_S`]).
@@ -326,7 +326,7 @@ impl Controller {
         }
         if self.out.absent != self.last_absent && self.out.stop.is_none() {
             let flipped = self.out.absent ^ self.last_absent;
-            for (k, &id) in self.tick.ids().iter().enumerate().take(64) {
+            for (k, &id) in self.tick.ids().iter().enumerate().take(128) {
                 if flipped & (1 << k) != 0 {
                     self.log.send(LogEvent::RobotAbsent {
                         tick,

@@ -186,7 +186,7 @@ pub struct TickOutput {
     /// Team robots (bit k: the k-th of the team) absent this tick: silent or unusable
     /// after being seen, static obstacles at their last pose, out of the tree, commanded to
     /// stand (graceful degradation; `dcm_core::step::StepPlanner::set_active`).
-    pub absent: u64,
+    pub absent: u128,
 }
 
 impl TickOutput {
@@ -454,7 +454,7 @@ impl Tick {
             } else {
                 alpha * (age as f64 * 1e-9).min(validity_s)
             };
-            if !a && k < 64 {
+            if !a && k < 128 {
                 out.absent |= 1 << k;
             }
         }

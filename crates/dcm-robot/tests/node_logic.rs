@@ -357,8 +357,10 @@ fn base_heartbeat_is_accepted_but_does_not_feed_the_watchdog() {
 
 #[test]
 fn more_than_max_peers_keeps_the_freshest() {
+    // More peers than one Telemetry carries, the oldest readings first.
+    const PEERS: u16 = MAX_PEERS as u16 + 36;
     let sim = SimBackend::new(SimConfig::default()).with_rssi_source(Box::new(|_, out| {
-        for i in 0..100u16 {
+        for i in 0..PEERS {
             out.push(PeerRssi {
                 peer_id: i,
                 rssi_ddbm: -500,
@@ -376,7 +378,11 @@ fn more_than_max_peers_keeps_the_freshest() {
         })
         .expect("telemetry");
     assert_eq!(t.peers.len(), MAX_PEERS);
-    assert!(t.peers.iter().all(|p| p.peer_id >= 100 - MAX_PEERS as u16));
+    assert!(
+        t.peers
+            .iter()
+            .all(|p| p.peer_id >= PEERS - MAX_PEERS as u16)
+    );
 }
 
 #[test]

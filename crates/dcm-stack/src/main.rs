@@ -50,6 +50,10 @@ enum Cmd {
         /// Simulated one-way delay (ms).
         #[arg(long, default_value_t = 0)]
         delay_ms: u64,
+        /// Do not start `dcm-monitor` (no recording): at 100 robots the recorder needs about
+        /// half a core, which the fleet simulator needs on a 2-core machine.
+        #[arg(long)]
+        no_record: bool,
     },
     /// Change the task places of a running controller (publishes `TaskPlaces` on the site's
     /// iceoryx2 prefix). The controller applies them all-or-nothing: one finite place per robot.
@@ -172,7 +176,7 @@ fn spawn(name: &'static str, args: &[String], logs: &Path) -> Result<Proc> {
 }
 
 fn main() -> Result<()> {
-    let (site, duration_s, out, keep_state, loss, delay_ms) = match Cli::parse().cmd {
+    let (site, duration_s, out, keep_state, loss, delay_ms, no_record) = match Cli::parse().cmd {
         Cmd::Run {
             site,
             duration_s,
@@ -180,7 +184,8 @@ fn main() -> Result<()> {
             keep_state,
             loss,
             delay_ms,
-        } => (site, duration_s, out, keep_state, loss, delay_ms),
+            no_record,
+        } => (site, duration_s, out, keep_state, loss, delay_ms, no_record),
         Cmd::SetTasks { site, goals } => return set_tasks(&site, &goals),
     };
     let s = Site::load(&site).with_context(|| format!("site {}", site.display()))?;
@@ -266,13 +271,14 @@ fn main() -> Result<()> {
     let mcap = out.join("run.mcap");
     let mut monitor_args = site_arg.clone();
     monitor_args.extend(["--mcap".into(), mcap.display().to_string()]);
-    let mut procs = [
-        spawn("dcm-monitor", &monitor_args, &logs)?,
-        spawn("dcm-ingest", &site_arg, &logs)?,
-        spawn("dcm-controller", &controller_args, &logs)?,
-        spawn("dcm-bridge", &site_arg, &logs)?,
-        spawn("dcm-fleet", &fleet_args, &logs)?,
-    ];
+    let mut procs = Vec::with_capacity(5);
+    if !no_record {
+        procs.push(spawn("dcm-monitor", &monitor_args, &logs)?);
+    }
+    procs.push(spawn("dcm-ingest", &site_arg, &logs)?);
+    procs.push(spawn("dcm-controller", &controller_args, &logs)?);
+    procs.push(spawn("dcm-bridge", &site_arg, &logs)?);
+    procs.push(spawn("dcm-fleet", &fleet_args, &logs)?);
     let goals = s.scenario.goals();
     let t0 = Instant::now();
     let mut failed = None;
@@ -319,7 +325,7 @@ fn main() -> Result<()> {
     }
     let summary = report::write(&fleet_dir.join("truth.csv"), &s, &out)?;
     println!("{summary}");
-    if let Ok(md) = std::fs::metadata(&mcap) {
+    if !no_record && let Ok(md) = std::fs::metadata(&mcap) {
         println!(
             "recording: {} ({:.1} MB; open it in the Foxglove app with the layout \
              config/foxglove-layout.json)",

@@ -38,13 +38,14 @@ pub const OVERHEAD: usize = HEADER_LEN + CRC_LEN;
 /// Largest datagram any receiver accepts, in bytes. Longer datagrams are rejected as oversized.
 /// Receivers should read into a buffer of at least `MAX_PACKET + 1` bytes so that an oversized
 /// datagram is recognised rather than silently truncated by the socket.
-pub const MAX_PACKET: usize = 512;
+pub const MAX_PACKET: usize = 1024;
 
 /// Largest payload length a header may declare, in bytes.
 pub const MAX_PAYLOAD: usize = MAX_PACKET - OVERHEAD;
 
-/// Most per-peer RSSI entries one Telemetry packet may carry.
-pub const MAX_PEERS: usize = 64;
+/// Most per-peer RSSI entries one Telemetry packet may carry: every peer of a 128-robot team
+/// (the IPC's `dcm_msgs::MAX_ROBOTS`). With 127 peers a v2 Telemetry is 824 bytes.
+pub const MAX_PEERS: usize = 127;
 
 /// Robot id meaning "every robot". Only Stop and Heartbeat packets may be addressed to it.
 pub const BROADCAST_ID: u16 = 0xFFFF;

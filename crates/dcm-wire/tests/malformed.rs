@@ -4,8 +4,9 @@ mod common;
 
 use common::{raw_packet, telemetry_payload};
 use dcm_wire::{
-    Command, DecodeError, EncodeError, HEADER_LEN, Header, Heartbeat, Kind, MAX_PACKET, MAX_PEERS,
-    Message, NodeState, Packet, PeerRssi, Stop, StopReason, Telemetry, decode, encode,
+    Command, DecodeError, EncodeError, HEADER_LEN, Header, Heartbeat, Kind, MAX_PACKET,
+    MAX_PAYLOAD, MAX_PEERS, Message, NodeState, Packet, PeerRssi, Stop, StopReason, Telemetry,
+    decode, encode,
 };
 
 fn header() -> Header {
@@ -135,10 +136,16 @@ fn oversized_datagram_and_oversized_declared_length() {
             len: MAX_PACKET + 1
         })
     );
-    // A header declaring a payload longer than MAX_PAYLOAD (487 > 486).
+    // A header declaring a payload longer than MAX_PAYLOAD (by one byte).
     let mut raw = raw_packet(1, 2, 1, 1, 1, &[0u8; 20]);
-    raw[20..22].copy_from_slice(&487u16.to_le_bytes());
-    assert_eq!(decode(&raw), Err(DecodeError::Oversized { len: 487 + 26 }));
+    let declared = u16::try_from(MAX_PAYLOAD + 1).unwrap();
+    raw[20..22].copy_from_slice(&declared.to_le_bytes());
+    assert_eq!(
+        decode(&raw),
+        Err(DecodeError::Oversized {
+            len: MAX_PAYLOAD + 1 + 26
+        })
+    );
 }
 
 #[test]

@@ -213,7 +213,7 @@ mod tests {
         assert_eq!(Qos::MODEL.chunks_per_publisher(), 8);
         let bytes = Qos::MODEL.chunks_per_publisher() * core::mem::size_of::<ModelSnapshot>();
         assert!(bytes < 130_000_000, "{bytes}");
-        // 4 x (32 + 2) + 0 + 2 = 138 chunks of 64_544 bytes.
+        // 4 x (32 + 2) + 0 + 2 = 138 chunks of 260_128 bytes (36 MB).
         assert_eq!(Qos::RSSI.chunks_per_publisher(), 138);
     }
 

@@ -77,7 +77,7 @@ impl WheelCommand {
     }
 }
 
-/// Wheel commands for all robots (552 bytes). Service [`crate::services::COMMANDS`].
+/// Wheel commands for all robots (1064 bytes). Service [`crate::services::COMMANDS`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dcm::v1::WheelCommands")]

@@ -34,13 +34,13 @@ fn robot_states_layout() {
     assert_eq!(size_of::<RobotState>(), 2 + 2 + 4 + 6 * 8);
     assert_eq!(align_of::<RobotState>(), 8);
 
-    // RobotStates: header 24, count u32 @24, _reserved u32 @28, robots @32: 64 x 56 = 3584.
+    // RobotStates: header 24, count u32 @24, _reserved u32 @28, robots @32: 128 x 56 = 7168.
     assert_eq!(offset_of!(RobotStates, header), 0);
     assert_eq!(offset_of!(RobotStates, count), 24);
     assert_eq!(offset_of!(RobotStates, _reserved), 28);
     assert_eq!(offset_of!(RobotStates, robots), 32);
-    assert_eq!(size_of::<RobotStates>(), 32 + 64 * 56);
-    assert_eq!(size_of::<RobotStates>(), 3616);
+    assert_eq!(size_of::<RobotStates>(), 32 + 128 * 56);
+    assert_eq!(size_of::<RobotStates>(), 7200);
     assert_eq!(align_of::<RobotStates>(), 8);
 }
 
@@ -54,14 +54,14 @@ fn rssi_layout() {
     assert_eq!(size_of::<RssiSample>(), 2 + 2 + 4 + 8);
     assert_eq!(align_of::<RssiSample>(), 8);
 
-    // RssiBatch: header 24, count @24, _reserved @28, samples @32: 64 * 63 = 4032 links x 16.
-    assert_eq!(MAX_LINKS, 4032);
+    // RssiBatch: header 24, count @24, _reserved @28, samples @32: 128 * 127 = 16256 links x 16.
+    assert_eq!(MAX_LINKS, 16_256);
     assert_eq!(offset_of!(RssiBatch, header), 0);
     assert_eq!(offset_of!(RssiBatch, count), 24);
     assert_eq!(offset_of!(RssiBatch, _reserved), 28);
     assert_eq!(offset_of!(RssiBatch, samples), 32);
-    assert_eq!(size_of::<RssiBatch>(), 32 + 4032 * 16);
-    assert_eq!(size_of::<RssiBatch>(), 64_544);
+    assert_eq!(size_of::<RssiBatch>(), 32 + 16_256 * 16);
+    assert_eq!(size_of::<RssiBatch>(), 260_128);
 }
 
 #[test]
@@ -75,15 +75,15 @@ fn wheel_commands_layout() {
     assert_eq!(align_of::<WheelCommand>(), 2);
 
     // WheelCommands: header 24, count @24, valid_for_ms @28, mode @32, _reserved @36,
-    // cmds @40: 64 x 8 = 512 -> 552 (a multiple of 8: no tail padding).
+    // cmds @40: 128 x 8 = 1024 -> 1064 (a multiple of 8: no tail padding).
     assert_eq!(offset_of!(WheelCommands, header), 0);
     assert_eq!(offset_of!(WheelCommands, count), 24);
     assert_eq!(offset_of!(WheelCommands, valid_for_ms), 28);
     assert_eq!(offset_of!(WheelCommands, mode), 32);
     assert_eq!(offset_of!(WheelCommands, _reserved), 36);
     assert_eq!(offset_of!(WheelCommands, cmds), 40);
-    assert_eq!(size_of::<WheelCommands>(), 40 + 64 * 8);
-    assert_eq!(size_of::<WheelCommands>(), 552);
+    assert_eq!(size_of::<WheelCommands>(), 40 + 128 * 8);
+    assert_eq!(size_of::<WheelCommands>(), 1064);
     assert_eq!(align_of::<WheelCommands>(), 8);
 }
 
@@ -123,19 +123,19 @@ fn model_snapshot_layout() {
 
 #[test]
 fn task_places_layout() {
-    // header 24, count @24, _reserved @28, goals @32: 64 x 2 x 8 = 1024 -> 1056.
+    // header 24, count @24, _reserved @28, goals @32: 128 x 2 x 8 = 2048 -> 2080.
     assert_eq!(offset_of!(TaskPlaces, header), 0);
     assert_eq!(offset_of!(TaskPlaces, count), 24);
     assert_eq!(offset_of!(TaskPlaces, _reserved), 28);
     assert_eq!(offset_of!(TaskPlaces, goals), 32);
-    assert_eq!(size_of::<TaskPlaces>(), 32 + 64 * 2 * 8);
-    assert_eq!(size_of::<TaskPlaces>(), 1056);
+    assert_eq!(size_of::<TaskPlaces>(), 32 + 128 * 2 * 8);
+    assert_eq!(size_of::<TaskPlaces>(), 2080);
 }
 
 #[test]
 fn controller_status_layout() {
     // header 24, five u64 @24..64, model_age_ms u32 @64, tree_count u32 @68,
-    // tree @72: 64 x 2 x 2 = 256 -> 328, last_step_us @328, outcome @332 -> 336.
+    // tree @72: 128 x 2 x 2 = 512 -> 584, last_step_us @584, outcome @588 -> 592.
     assert_eq!(offset_of!(ControllerStatus, header), 0);
     assert_eq!(offset_of!(ControllerStatus, tick), 24);
     assert_eq!(offset_of!(ControllerStatus, deadline_misses), 32);
@@ -145,26 +145,26 @@ fn controller_status_layout() {
     assert_eq!(offset_of!(ControllerStatus, model_age_ms), 64);
     assert_eq!(offset_of!(ControllerStatus, tree_count), 68);
     assert_eq!(offset_of!(ControllerStatus, tree), 72);
-    assert_eq!(offset_of!(ControllerStatus, last_step_us), 72 + 64 * 2 * 2);
-    assert_eq!(offset_of!(ControllerStatus, outcome), 72 + 64 * 2 * 2 + 4);
-    // now_ns @336, states_seq @344, perturbation @352, min_tree_h @360, slack @368,
-    // tree_h @376: 64 x 2 x 4 = 512 -> 888, flags @888, gp_size @892, rssi_seq @896,
-    // rssi_batches @904 -> 912.
-    assert_eq!(offset_of!(ControllerStatus, now_ns), 336);
-    assert_eq!(offset_of!(ControllerStatus, states_seq), 344);
-    assert_eq!(offset_of!(ControllerStatus, perturbation), 352);
-    assert_eq!(offset_of!(ControllerStatus, min_tree_h), 360);
-    assert_eq!(offset_of!(ControllerStatus, slack), 368);
-    assert_eq!(offset_of!(ControllerStatus, tree_h), 376);
-    assert_eq!(offset_of!(ControllerStatus, flags), 888);
-    assert_eq!(offset_of!(ControllerStatus, gp_size), 892);
-    assert_eq!(offset_of!(ControllerStatus, rssi_seq), 896);
-    assert_eq!(offset_of!(ControllerStatus, rssi_batches), 904);
+    assert_eq!(offset_of!(ControllerStatus, last_step_us), 72 + 128 * 2 * 2);
+    assert_eq!(offset_of!(ControllerStatus, outcome), 72 + 128 * 2 * 2 + 4);
+    // now_ns @592, states_seq @600, perturbation @608, min_tree_h @616, slack @624,
+    // tree_h @632: 128 x 2 x 4 = 1024 -> 1656, flags @1656, gp_size @1660, rssi_seq @1664,
+    // rssi_batches @1672 -> 1680.
+    assert_eq!(offset_of!(ControllerStatus, now_ns), 592);
+    assert_eq!(offset_of!(ControllerStatus, states_seq), 600);
+    assert_eq!(offset_of!(ControllerStatus, perturbation), 608);
+    assert_eq!(offset_of!(ControllerStatus, min_tree_h), 616);
+    assert_eq!(offset_of!(ControllerStatus, slack), 624);
+    assert_eq!(offset_of!(ControllerStatus, tree_h), 632);
+    assert_eq!(offset_of!(ControllerStatus, flags), 1656);
+    assert_eq!(offset_of!(ControllerStatus, gp_size), 1660);
+    assert_eq!(offset_of!(ControllerStatus, rssi_seq), 1664);
+    assert_eq!(offset_of!(ControllerStatus, rssi_batches), 1672);
     assert_eq!(
         size_of::<ControllerStatus>(),
-        72 + 256 + 4 + 4 + 5 * 8 + 512 + 4 + 4 + 2 * 8
+        72 + 512 + 4 + 4 + 5 * 8 + 1024 + 4 + 4 + 2 * 8
     );
-    assert_eq!(size_of::<ControllerStatus>(), 912);
+    assert_eq!(size_of::<ControllerStatus>(), 1680);
 }
 
 #[test]
@@ -174,20 +174,20 @@ fn no_hidden_padding() {
     assert_eq!(size_of::<RobotState>(), 2 + 2 + 4 + 8 * 6);
     assert_eq!(
         size_of::<RobotStates>(),
-        24 + 4 + 4 + size_of::<[RobotState; 64]>()
+        24 + 4 + 4 + size_of::<[RobotState; 128]>()
     );
     assert_eq!(
         size_of::<RssiBatch>(),
-        24 + 4 + 4 + size_of::<[RssiSample; 4032]>()
+        24 + 4 + 4 + size_of::<[RssiSample; 16_256]>()
     );
     assert_eq!(
         size_of::<WheelCommands>(),
-        24 + 4 * 4 + size_of::<[WheelCommand; 64]>()
+        24 + 4 * 4 + size_of::<[WheelCommand; 128]>()
     );
-    assert_eq!(size_of::<TaskPlaces>(), 24 + 4 + 4 + 64 * 16);
+    assert_eq!(size_of::<TaskPlaces>(), 24 + 4 + 4 + 128 * 16);
     assert_eq!(
         size_of::<ControllerStatus>(),
-        24 + 5 * 8 + 4 + 4 + 256 + 4 + 4 + 5 * 8 + 512 + 4 + 4 + 2 * 8
+        24 + 5 * 8 + 4 + 4 + 512 + 4 + 4 + 5 * 8 + 1024 + 4 + 4 + 2 * 8
     );
     assert_eq!(
         size_of::<ModelSnapshot>(),

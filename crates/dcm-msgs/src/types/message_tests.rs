@@ -173,10 +173,10 @@ fn wheel_commands_mode_and_bounds() {
         })
     );
     m.mode = 0;
-    m.count = 65;
+    m.count = (MAX_ROBOTS + 1) as _;
     assert!(matches!(
         m.validate(),
-        Err(MsgError::CountOverflow { count: 65, .. })
+        Err(MsgError::CountOverflow { count: 129, .. })
     ));
 }
 
@@ -234,7 +234,7 @@ fn controller_status_tree_and_outcome() {
     m.push_edge([0, 1]).unwrap();
     m.push_edge([1, 2]).unwrap();
     assert_eq!(m.tree().unwrap(), &[[0, 1], [1, 2]]);
-    m.tree_count = 65;
+    m.tree_count = (MAX_ROBOTS + 1) as _;
     assert!(matches!(m.validate(), Err(MsgError::CountOverflow { .. })));
     m.tree_count = 0;
     m.outcome = 99;

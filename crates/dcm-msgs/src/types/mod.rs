@@ -44,7 +44,7 @@ pub use status::{ControllerStatus, StepOutcome, status_flags};
 pub use tasks::TaskPlaces;
 
 /// Most robots one stack handles.
-pub const MAX_ROBOTS: usize = 64;
+pub const MAX_ROBOTS: usize = 128;
 /// Most directed links (ordered robot pairs, `i != j`) among [`MAX_ROBOTS`] robots.
 pub const MAX_LINKS: usize = MAX_ROBOTS * (MAX_ROBOTS - 1);
 /// Most active points of the published GP model.

@@ -47,7 +47,7 @@ impl RobotState {
     }
 }
 
-/// Poses of all robots at one instant (3616 bytes). Service [`crate::services::STATES`].
+/// Poses of all robots at one instant (7200 bytes). Service [`crate::services::STATES`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dcm::v1::RobotStates")]

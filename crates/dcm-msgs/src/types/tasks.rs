@@ -5,7 +5,7 @@ use iceoryx2::prelude::*;
 use super::{Header, MAX_ROBOTS, bounded, bounded_mut, push_bounded, zeroable_message};
 use crate::MsgError;
 
-/// The task place of every robot (1056 bytes): entry `k` is the goal of the `k`-th robot of the
+/// The task place of every robot (2080 bytes): entry `k` is the goal of the `k`-th robot of the
 /// run's robot list. Service [`crate::services::TASKS`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]

@@ -135,14 +135,15 @@ mod tests {
         let socks = bind_robots(IpAddr::V4(Ipv4Addr::LOCALHOST), 0, 1).unwrap();
         let to = socks[0].local_addr().unwrap();
         let tx = UdpSocket::bind("127.0.0.1:0").unwrap();
-        tx.send_to(&[0u8; 600], to).unwrap();
+        tx.send_to(&[0u8; MAX_PACKET + 88], to).unwrap();
         tx.send_to(b"hi", to).unwrap();
         let mut lens = vec![];
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(2);
         while lens.len() < 2 && std::time::Instant::now() < deadline {
             drain(&socks[0], &mut |d, _| lens.push(d.len()));
         }
-        // Truncated by the socket to the buffer (513 bytes): still longer than MAX_PACKET.
+        // Truncated by the socket to the buffer (MAX_PACKET + 1 bytes): still longer than
+        // MAX_PACKET.
         assert_eq!(lens, vec![MAX_PACKET + 1, 2]);
     }
 }

@@ -287,7 +287,7 @@ fn bad_packets_are_dropped_and_counted_without_effect() {
     for d in [
         &bad_crc[..],
         &good[..10],
-        &[0u8; 600][..],
+        &[0u8; dcm_wire::MAX_PACKET + 88][..],
         b"hello",
         &wrong_robot,
         &telemetry,

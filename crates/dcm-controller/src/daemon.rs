@@ -326,7 +326,7 @@ impl Controller {
         }
         if self.out.absent != self.last_absent && self.out.stop.is_none() {
             let flipped = self.out.absent ^ self.last_absent;
-            for (k, &id) in self.tick.ids().iter().enumerate().take(128) {
+            for (k, &id) in self.tick.ids().iter().enumerate().take(u128::BITS as usize) {
                 if flipped & (1 << k) != 0 {
                     self.log.send(LogEvent::RobotAbsent {
                         tick,

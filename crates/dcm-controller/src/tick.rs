@@ -454,7 +454,7 @@ impl Tick {
             } else {
                 alpha * (age as f64 * 1e-9).min(validity_s)
             };
-            if !a && k < 128 {
+            if !a && k < u128::BITS as usize {
                 out.absent |= 1 << k;
             }
         }

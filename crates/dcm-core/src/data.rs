@@ -52,6 +52,21 @@ pub trait DataRuleExt: Borrow<DataRule> {
         self.offer_weighted(gp, tx, rx, rssi, 1, counts)
     }
 
+    /// The rule on the reading alone: true when `rssi` is finite and >= psi; otherwise it is
+    /// counted as rejected or below psi.
+    fn admits(&self, rssi: f64, counts: &mut IngestCounts) -> bool {
+        let rule: &DataRule = self.borrow();
+        if !rssi.is_finite() {
+            counts.rejected += 1;
+            false
+        } else if rssi < rule.psi {
+            counts.below_psi += 1;
+            false
+        } else {
+            true
+        }
+    }
+
     /// [`DataRuleExt::offer`] of the mean `rssi` of `weight` readings taken at (tx, rx)
     /// ([`OnlineGp::add_weighted`]; counted once).
     fn offer_weighted(
@@ -63,15 +78,10 @@ pub trait DataRuleExt: Borrow<DataRule> {
         weight: u32,
         counts: &mut IngestCounts,
     ) -> Result<(), GpError> {
+        if !self.admits(rssi, counts) {
+            return Ok(());
+        }
         let rule: &DataRule = self.borrow();
-        if !rssi.is_finite() {
-            counts.rejected += 1;
-            return Ok(());
-        }
-        if rssi < rule.psi {
-            counts.below_psi += 1;
-            return Ok(());
-        }
         let (m, _, _) = rule.prior.label_mean(tx, rx, rule.eps);
         match gp.add_weighted(link_input(tx, rx), rssi - rule.eps - m, weight) {
             Ok(Admission::Merged(_)) => counts.merged += 1,

@@ -14,7 +14,7 @@ use dcm_core::policy::{
 };
 use dcm_core::qp::QpOutcome;
 use dcm_core::step::StepReport;
-use dcm_ingest::merge::{LinkMerger, MergeCounts, SimReading};
+use dcm_ingest::merge::{LinkMerger, SimReading};
 use dcm_world::scenario::{Scenario, strong_adjacency};
 use dcm_world::{NearestTruth, OccupancyMap, ReadingModel, RssiField, SmoothTruth};
 use rand::SeedableRng;
@@ -183,7 +183,7 @@ impl LearnBudget {
 
     /// Starts a step.
     pub fn start_step(&mut self) {
-        self.credit = (self.credit.min(1.0) + self.per_step).max(0.0);
+        self.credit = self.credit.min(1.0) + self.per_step;
     }
 
     /// Takes one update if the credit allows it.
@@ -262,10 +262,6 @@ pub struct RunResult {
     /// The disc radius of a [`RunMethod::MCCST_SAFE`] run that kept the true graph (None:
     /// no disc did, or another method).
     pub safe_range: Option<f64>,
-    /// What the simulated ingest's per-link slots did (DCM; zero for the others).
-    pub merge: MergeCounts,
-    /// Accepted readings still waiting in the slots at the end (DCM).
-    pub readings_pending: u64,
 }
 
 /// Summary metrics of a run (the sweep's table).
@@ -514,11 +510,7 @@ pub fn run_recorded(
                     if i == j {
                         continue;
                     }
-                    if !r.is_finite() {
-                        counts.rejected += 1;
-                    } else if r < scenario.data.psi {
-                        counts.below_psi += 1;
-                    } else {
+                    if scenario.data.admits(r, &mut counts) {
                         let (tx, rx) = (x[i], x[j]);
                         merger.offer(&SimReading {
                             tx: u16::try_from(i).unwrap_or(u16::MAX),
@@ -663,8 +655,6 @@ pub fn run_recorded(
         gp_last: learner.map(|m| m.gp),
         final_x: x,
         safe_range: None,
-        merge: *merger.counts(),
-        readings_pending: merger.pending_readings(),
     })
 }
 

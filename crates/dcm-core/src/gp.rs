@@ -11,7 +11,12 @@
 //! - **append**: otherwise the point is added as a new row of `L` with one triangular solve
 //!   (O(Q^2));
 //! - **evict**: when the budget is full, the least recently updated point is removed: the
-//!   trailing block gets a rank-one update with the removed column and the rows shift (O(Q^2)).
+//!   trailing block gets a rank-one update with the removed column (O(Q^2)), and the rows and
+//!   columns on the shorter side of it move by one. `L` is stored at an offset in a buffer
+//!   with `budget / 4` spare rows and columns, so removing a point in the first half moves
+//!   the leading block one place down and right and advances the offset: evicting the oldest
+//!   point (usually the first) moves no data at all. When an append finds no spare row, the
+//!   factor is moved back to the buffer's origin (one O(Q^2) copy per `budget / 4` evictions).
 //!
 //! `L` is never refactorised from scratch per sample. All storage is allocated at construction:
 //! after start-up no operation allocates.
@@ -83,8 +88,12 @@ pub struct OnlineGp {
     /// Logical time of the last update of each point (for LRU eviction).
     touched: Vec<u64>,
     clock: u64,
-    /// Lower Cholesky factor of K + diag(noise), `budget x budget`, top-left `q x q` valid.
+    /// Lower Cholesky factor of K + diag(noise), stored at `off`: logical entry (i, j) is
+    /// `l[(off + i, off + j)]`, `cap x cap` with `cap = budget + budget / 4`. Entries above
+    /// the diagonal are never written (they stay zero).
     l: Mat<f64>,
+    /// Offset of the logical factor in `l`; `off + q <= cap`.
+    off: usize,
     /// K^{-1} y, valid when `!alpha_dirty`.
     alpha: Vec<f64>,
     alpha_dirty: bool,
@@ -109,7 +118,8 @@ impl OnlineGp {
             count: Vec::with_capacity(q),
             touched: Vec::with_capacity(q),
             clock: 0,
-            l: Mat::zeros(q, q),
+            l: Mat::zeros(q + q / 4 + 1, q + q / 4 + 1),
+            off: 0,
             alpha: vec![0.0; q],
             alpha_dirty: false,
             col: Mat::zeros(q, 1),
@@ -166,24 +176,26 @@ impl OnlineGp {
     /// The valid `q x q` lower Cholesky factor (for tests and snapshots).
     pub fn cholesky(&self) -> faer::MatRef<'_, f64> {
         let q = self.len();
-        self.l.as_ref().submatrix(0, 0, q, q)
+        self.l.as_ref().submatrix(self.off, self.off, q, q)
     }
 
     /// Appends the valid lower Cholesky factor packed row-major (row i: L[i][0..=i]) to
     /// `out` after clearing it: the layout of the published model snapshot.
     pub fn export_packed(&self, out: &mut Vec<f64>) {
         out.clear();
+        let l = self.cholesky();
         for i in 0..self.len() {
             for j in 0..=i {
-                out.push(self.l[(i, j)]);
+                out.push(l[(i, j)]);
             }
         }
     }
 
     /// Writes row `i` of L (its first i + 1 entries) into `row`.
     pub fn cholesky_row(&self, i: usize, row: &mut [f64]) {
+        let l = self.cholesky();
         for (j, r) in row.iter_mut().enumerate().take(i + 1) {
-            *r = self.l[(i, j)];
+            *r = l[(i, j)];
         }
     }
 
@@ -255,7 +267,8 @@ impl OnlineGp {
             w.fill(0.0);
             w[(0, 0)] = delta.sqrt();
             let mut a = [-1.0];
-            let lt = self.l.as_mut().submatrix_mut(i, i, m, m);
+            let o = self.off;
+            let lt = self.l.as_mut().submatrix_mut(o + i, o + i, m, m);
             rank_r_update_clobber(
                 lt,
                 w,
@@ -268,11 +281,14 @@ impl OnlineGp {
 
     fn append(&mut self, x: GpInput, y: f64, weight: u32) -> Result<(), GpError> {
         let q = self.len();
+        if self.off + q >= self.l.nrows() {
+            self.move_to_origin();
+        }
         for (i, xi) in self.x.iter().enumerate() {
             self.col[(i, 0)] = self.sf2 * (-0.5 * dist2(xi, &x) * self.inv_l2).exp();
         }
         {
-            let lq = self.l.as_ref().submatrix(0, 0, q, q);
+            let lq = self.l.as_ref().submatrix(self.off, self.off, q, q);
             let v = self.col.as_mut().submatrix_mut(0, 0, q, 1);
             solve_lower_triangular_in_place(lq, v, Par::Seq);
         }
@@ -284,10 +300,11 @@ impl OnlineGp {
         if d <= 1e-12 * self.sf2 || !d.is_finite() {
             return Err(GpError::NotPositiveDefinite);
         }
+        let o = self.off;
         for i in 0..q {
-            self.l[(q, i)] = self.col[(i, 0)];
+            self.l[(o + q, o + i)] = self.col[(i, 0)];
         }
-        self.l[(q, q)] = d.sqrt();
+        self.l[(o + q, o + q)] = d.sqrt();
         self.x.push(x);
         self.y.push(y);
         self.count.push(weight);
@@ -297,20 +314,21 @@ impl OnlineGp {
     }
 
     /// Removes active point `k`: the trailing block gets the rank-one update
-    /// `L33 L33^T + l32 l32^T` and the rows and columns after `k` shift up by one.
+    /// `L33 L33^T + l32 l32^T`, then the shorter side moves by one (see the module docs).
     pub fn remove(&mut self, k: usize) -> Result<(), GpError> {
         let q = self.len();
         if k >= q {
             return Ok(());
         }
+        let o = self.off;
         let m = q - k - 1;
         if m > 0 {
             for r in 0..m {
-                self.col[(r, 0)] = self.l[(k + 1 + r, k)];
+                self.col[(r, 0)] = self.l[(o + k + 1 + r, o + k)];
             }
             let w = self.col.as_mut().submatrix_mut(0, 0, m, 1);
             let mut a = [1.0];
-            let lt = self.l.as_mut().submatrix_mut(k + 1, k + 1, m, m);
+            let lt = self.l.as_mut().submatrix_mut(o + k + 1, o + k + 1, m, m);
             rank_r_update_clobber(
                 lt,
                 w,
@@ -318,23 +336,44 @@ impl OnlineGp {
             )
             .map_err(|_| GpError::NotPositiveDefinite)?;
         }
-        // Shift: new (i, j) <- old (o(i), o(j)), o(i) = i + (i >= k). Increasing order never
-        // overwrites an entry that is still to be read.
-        // Column by column (the same moves as the element loop in the tests' oracle):
-        // left of k, rows k+1.. move up one row in place; from k on, column j+1's rows j+1..
-        // become column j's rows j.. (through the scratch column).
-        for j in 0..q - 1 {
-            if j < k {
-                self.l.col_as_slice_mut(j)[..q].copy_within(k + 1..q, k);
-            } else {
-                let len = q - 1 - j;
-                let tmp = &mut self.col.col_as_slice_mut(0)[..len];
-                tmp.copy_from_slice(&self.l.col_as_slice(j + 1)[j + 1..q]);
-                self.l.col_as_slice_mut(j)[j..q - 1].copy_from_slice(tmp);
+        // Entries (i, j), i >= j, i != k, j != k: in physical indices p = o + i, those with
+        // i, j < k form the leading block, i > k > j the off-diagonal block, i, j > k the
+        // trailing block (just updated). Either the trailing block moves up-left by one and the
+        // off-diagonal block up one row (k(q-k-1) + (q-k-1)^2/2 moves), or the leading block
+        // moves down-right by one, the off-diagonal block right one column and the offset
+        // advances (k(q-k-1) + k^2/2 moves). Entries are only ever written on or below the
+        // physical diagonal, so the strict upper triangle stays zero.
+        if k < m {
+            // Columns from the last leading one down: physical column o + j -> o + j + 1,
+            // its rows o + j .. o + k (leading) one lower, rows o + k + 1 .. (off-diagonal)
+            // in place. Decreasing j never overwrites an entry still to be read (column o + k
+            // is the removed point's, already used).
+            for j in (0..k).rev() {
+                let (src, dst) = (o + j, o + j + 1);
+                let tail = &mut self.col.col_as_slice_mut(0)[..q - j];
+                tail.copy_from_slice(&self.l.col_as_slice(src)[src..o + q]);
+                let d = self.l.col_as_slice_mut(dst);
+                // Leading rows o + j .. o + k - 1 -> o + j + 1 .. o + k.
+                d[dst..=o + k].copy_from_slice(&tail[..k - j]);
+                // Off-diagonal rows o + k + 1 .. o + q - 1 stay where they are.
+                d[o + k + 1..o + q].copy_from_slice(&tail[k + 1 - j..q - j]);
             }
-        }
-        for j in 0..q {
-            self.l[(q - 1, j)] = 0.0;
+            self.off += 1;
+        } else {
+            // Left of k, rows k+1.. move up one row in place; from k on, column j+1's rows
+            // j+1.. become column j's rows j.. (through the scratch column). Increasing order
+            // never overwrites an entry that is still to be read.
+            for j in 0..q - 1 {
+                let pj = o + j;
+                if j < k {
+                    self.l.col_as_slice_mut(pj)[..o + q].copy_within(o + k + 1..o + q, o + k);
+                } else {
+                    let len = q - 1 - j;
+                    let tmp = &mut self.col.col_as_slice_mut(0)[..len];
+                    tmp.copy_from_slice(&self.l.col_as_slice(pj + 1)[pj + 1..o + q]);
+                    self.l.col_as_slice_mut(pj)[pj..o + q - 1].copy_from_slice(tmp);
+                }
+            }
         }
         self.x.remove(k);
         self.y.remove(k);
@@ -342,6 +381,22 @@ impl OnlineGp {
         self.touched.remove(k);
         self.alpha_dirty = true;
         Ok(())
+    }
+
+    /// Moves the logical factor to the buffer's origin (offset 0) so that appends find a
+    /// spare row: column by column in increasing order (the destination column j lies left of
+    /// its source o + j, and a source column is read before it is written).
+    fn move_to_origin(&mut self) {
+        let (o, q) = (self.off, self.len());
+        if o == 0 {
+            return;
+        }
+        for j in 0..q {
+            let tmp = &mut self.col.col_as_slice_mut(0)[..q - j];
+            tmp.copy_from_slice(&self.l.col_as_slice(o + j)[o + j..o + q]);
+            self.l.col_as_slice_mut(j)[j..q].copy_from_slice(tmp);
+        }
+        self.off = 0;
     }
 
     /// Recomputes alpha = K^{-1} y (two triangular solves, O(Q^2)); call once after a batch
@@ -352,7 +407,7 @@ impl OnlineGp {
         }
         let q = self.len();
         self.alpha[..q].copy_from_slice(&self.y);
-        let lq = self.l.as_ref().submatrix(0, 0, q, q);
+        let lq = self.l.as_ref().submatrix(self.off, self.off, q, q);
         let mut a = MatMut::from_column_major_slice_mut(&mut self.alpha[..q], q, 1);
         solve_lower_triangular_in_place(lq, a.as_mut(), Par::Seq);
         solve_upper_triangular_in_place(lq.transpose(), a, Par::Seq);
@@ -411,7 +466,7 @@ impl OnlineGp {
             out[c].dmean = dmean;
         }
         // v = L^{-1} k*, var = sf^2 - v.v, beta = L^{-T} v = K^{-1} k*.
-        let lq = self.l.as_ref().submatrix(0, 0, q, q);
+        let lq = self.l.as_ref().submatrix(self.off, self.off, q, q);
         let mut v = self.batch.as_mut().submatrix_mut(0, 0, q, m);
         solve_lower_triangular_in_place(lq, v.as_mut(), Par::Seq);
         for c in 0..m {
@@ -684,6 +739,63 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn random_removals_and_appends_through_offsets_and_compactions_keep_the_factor() {
+        // Oracle: after every operation L L^T = K + diag(noise) of the active points, built
+        // afresh, with a zero upper triangle. Removals at random positions take both move
+        // directions (leading block with an offset advance, trailing block in place), and
+        // appends at a full buffer move the factor back to the origin.
+        let params = GpParams {
+            budget: 24,
+            merge_radius: 0.0,
+            ..GpParams::default()
+        };
+        let mut gp = OnlineGp::new(params, 4).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let (mut removed_front, mut removed_back, mut moved) = (0, 0, 0);
+        for step in 0..400 {
+            let q = gp.len();
+            if q > 3 && rng.random_bool(0.45) {
+                let k = rng.random_range(0..q);
+                if k < q - k - 1 {
+                    removed_front += 1;
+                } else {
+                    removed_back += 1;
+                }
+                gp.remove(k).unwrap();
+            } else if q < 24 {
+                if gp.off + q >= gp.l.nrows() {
+                    moved += 1;
+                }
+                let x = rand_input(&mut rng);
+                gp.add(x, x[0] * x[3] + rng.random_range(-1.0..1.0))
+                    .unwrap();
+            }
+            let q = gp.len();
+            let l = gp.cholesky();
+            for i in 0..q {
+                for j in 0..q {
+                    let mut s = 0.0;
+                    for t in 0..q {
+                        s += l[(i, t)] * l[(j, t)];
+                    }
+                    let mut kij = gp.kernel(&gp.inputs()[i], &gp.inputs()[j]);
+                    if i == j {
+                        kij += gp.point_noise(i);
+                    }
+                    assert!((s - kij).abs() < 1e-9, "step {step} ({i},{j}) {s} vs {kij}");
+                    if j > i {
+                        assert_eq!(l[(i, j)], 0.0);
+                    }
+                }
+            }
+        }
+        assert!(
+            removed_front > 30 && removed_back > 30 && moved > 5,
+            "{removed_front} {removed_back} {moved}"
+        );
     }
 
     #[test]

@@ -28,7 +28,7 @@ use anyhow::{Context, Result, bail};
 use dcm_core::Vec2;
 use dcm_msgs::ports::DcmNode;
 use dcm_msgs::{RobotStates, WheelCommands, monotonic_ns};
-use dcm_wire::{Header, Message, Packet, PeerRssi, Telemetry, decode, encode};
+use dcm_wire::{Direction, Header, Message, Packet, PeerRssi, Security, Telemetry};
 use dcm_world::RssiField;
 use dcm_world::scenario::RobotSpec;
 use rand::{Rng, SeedableRng};
@@ -65,6 +65,10 @@ pub struct E2eResult {
 struct Robot {
     sock: UdpSocket,
     id: u16,
+    /// Protocol v2 under this robot's link key (the keys the private site provisioned).
+    sec: Security,
+    /// This run's session number (the bridge's replay window).
+    session: u32,
     /// The control point (fixed: only the heading changes, so the controller sees the same
     /// positions, the same model and computes the same velocity).
     cp: Vec2,
@@ -75,6 +79,9 @@ struct Robot {
     last_sign: i32,
     last_diff: i32,
     last_lr: (i16, i16),
+    /// A Normal (non-stop) Command has arrived (its turn may be zero: a robot already facing
+    /// its commanded velocity gets equal wheel speeds).
+    commanded: bool,
 }
 
 /// Commands received this iteration: (robot index, right - left, receive time ns).
@@ -92,8 +99,13 @@ pub fn run_team(env: &Env, robots: &[RobotSpec], flips: usize, dir: &Path) -> Re
     let n = robots.len();
     let site = PrivateSite::write(dir, &format!("dcm-bench-e2e{n}"), &env.scenario, robots)?;
     let mut team: Vec<Robot> = vec![];
+    let key_dir = site.dir.join("state").join("keys");
+    let ids: Vec<u16> = (0..n).map(|i| i as u16).collect();
+    let keys = dcm_keys::load_dir(&key_dir, &ids)
+        .with_context(|| format!("loading the robots' keys from {}", key_dir.display()))?;
+    let session = dcm_keys::next_session(&key_dir.join("e2e.session"))?;
     let now = Instant::now();
-    for (i, r) in robots.iter().enumerate() {
+    for ((i, r), key) in robots.iter().enumerate().zip(keys) {
         let sock = UdpSocket::bind(site.robots[i])
             .with_context(|| format!("binding robot socket {}", site.robots[i]))?;
         sock.set_nonblocking(true)?;
@@ -103,6 +115,8 @@ pub fn run_team(env: &Env, robots: &[RobotSpec], flips: usize, dir: &Path) -> Re
         team.push(Robot {
             sock,
             id: i as u16,
+            sec: Security::Authenticated(key),
+            session,
             cp,
             phi,
             theta: phi,
@@ -111,6 +125,7 @@ pub fn run_team(env: &Env, robots: &[RobotSpec], flips: usize, dir: &Path) -> Re
             last_sign: 0,
             last_diff: 0,
             last_lr: (0, 0),
+            commanded: false,
         });
     }
     let mut procs = stack::spawn_base(&site)?;
@@ -166,7 +181,10 @@ fn send_telemetry(
         Message::Telemetry(tel),
     );
     r.seq = r.seq.wrapping_add(1);
-    let len = encode(&p, buf).map_err(|e| anyhow::anyhow!("encode: {e:?}"))?;
+    let len = r
+        .sec
+        .seal(&p, Direction::ToBase, r.session, buf)
+        .map_err(|e| anyhow::anyhow!("encode: {e:?}"))?;
     let t = monotonic_ns();
     r.sock.send_to(&buf[..len], site.bridge)?;
     Ok(t)
@@ -178,14 +196,15 @@ fn drain_commands(team: &mut [Robot], buf: &mut [u8], got: &mut Vec<(usize, i32,
     for (k, r) in team.iter_mut().enumerate() {
         while let Ok((len, _)) = r.sock.recv_from(buf) {
             let t = monotonic_ns();
-            if let Ok(p) = decode(&buf[..len])
-                && let Message::Command(c) = p.message
+            if let Ok(f) = r.sec.open(&buf[..len], Direction::ToRobot)
+                && let Message::Command(c) = f.packet.message
                 && !c.stop
             {
                 let diff = i32::from(c.right) - i32::from(c.left);
                 r.last_diff = diff;
                 r.last_lr = (c.left, c.right);
                 r.last_sign = sign(diff);
+                r.commanded = true;
                 got.push((k, diff, t));
             }
         }
@@ -236,7 +255,7 @@ fn measure(env: &Env, site: &PrivateSite, team: &mut [Robot], flips: usize) -> R
     let flowing = pump(
         team,
         Duration::from_secs(40),
-        &mut |t: &[Robot], _| t.iter().all(|r| r.last_sign != 0),
+        &mut |t: &[Robot], _| t.iter().all(|r| r.commanded),
         &mut steps_us,
     )?;
     if !flowing {

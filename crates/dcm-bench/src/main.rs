@@ -77,10 +77,13 @@ enum Cmd {
         #[arg(long)]
         rt: bool,
     },
-    /// Telemetry in -> command out through the three daemons (N = 5 and 20).
+    /// Telemetry in -> command out through the three daemons (N = 5, 20, 50, 100).
     E2e {
         #[command(flatten)]
         common: Common,
+        /// Team sizes (5: the shipped scenario; others: random teams on its world).
+        #[arg(long, value_delimiter = ',', default_values_t = suite::E2E_SIZES)]
+        sizes: Vec<usize>,
     },
     /// The full stack for `--minutes` with data accumulating; writes soak.csv.
     Soak {
@@ -156,9 +159,9 @@ fn main() -> Result<()> {
         Cmd::Ipc { common, rt } => {
             suite::ipc(&opts(&common), rt)?;
         }
-        Cmd::E2e { common } => {
+        Cmd::E2e { common, sizes } => {
             let o = opts(&common);
-            suite::e2e(&Env::load()?, &o, &[5, 20])?;
+            suite::e2e(&Env::load()?, &o, &sizes)?;
         }
         Cmd::Soak {
             out,

@@ -33,7 +33,7 @@ pub fn run_all(o: &Opts, skip: &[String]) -> Result<()> {
         suite::qp(&env, o, &sizes)?;
     }
     if on("e2e") {
-        suite::e2e(&env, o, &[5, 20])?;
+        suite::e2e(&env, o, &suite::E2E_SIZES)?;
     }
     if on("step") {
         suite::step(

@@ -492,8 +492,11 @@ pub fn ipc(opts: &Opts, realtime: bool) -> Result<Table> {
     Ok(t)
 }
 
-/// Benchmark 5: end to end, N = 5 (the shipped scenario) and N = 20 (a random team). Writes
-/// `e2e.csv` (milliseconds).
+/// The team sizes of the end-to-end benchmark.
+pub const E2E_SIZES: [usize; 4] = [5, 20, 50, 100];
+
+/// Benchmark 5: end to end, N = 5 (the shipped scenario) and random teams of the other sizes
+/// ([`E2E_SIZES`] by default). Writes `e2e.csv` (milliseconds).
 pub fn e2e(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
     let flips = if opts.quick { 40 } else { 300 };
     let header = cols(

@@ -97,7 +97,13 @@ fn sign(d: i32) -> i32 {
 /// Runs the measurement for team `robots` (control-point starts and goals), `flips` samples.
 pub fn run_team(env: &Env, robots: &[RobotSpec], flips: usize, dir: &Path) -> Result<E2eResult> {
     let n = robots.len();
-    let site = PrivateSite::write(dir, &format!("dcm-bench-e2e{n}"), &env.scenario, robots)?;
+    let site = PrivateSite::write(
+        dir,
+        &format!("dcm-bench-e2e{n}"),
+        &env.world_dir,
+        &env.scenario,
+        robots,
+    )?;
     let mut team: Vec<Robot> = vec![];
     let key_dir = site.dir.join("state").join("keys");
     let ids: Vec<u16> = (0..n).map(|i| i as u16).collect();

@@ -35,6 +35,8 @@ pub struct Env {
     pub scenario: Scenario,
     /// Obstacle sphere centres (as the controller computes them).
     pub obstacles: Vec<Vec2>,
+    /// The world folder it was loaded from (a private site's `world`).
+    pub world_dir: PathBuf,
 }
 
 impl Env {
@@ -62,6 +64,7 @@ impl Env {
             reading,
             scenario,
             obstacles,
+            world_dir: world_dir.to_path_buf(),
         })
     }
 

@@ -179,7 +179,13 @@ pub fn run(
         &scene::config_dir().join("paper-5.toml"),
     )?;
     let robots = shipped.scenario.robots.clone();
-    let site = PrivateSite::write(&p.out.join("run"), "dcm-bench-soak", &env.scenario, &robots)?;
+    let site = PrivateSite::write(
+        &p.out.join("run"),
+        "dcm-bench-soak",
+        &shipped.world_dir,
+        &env.scenario,
+        &robots,
+    )?;
     let mut procs = stack::spawn_base(&site)?;
     procs.push(stack::spawn_fleet(&site)?);
     let result = monitor(env, &site, &mut procs, p, &mut on_minute);

@@ -141,11 +141,12 @@ pub struct PrivateSite {
 }
 
 impl PrivateSite {
-    /// Writes `dir/site.toml` and `dir/scenario.toml` for `robots` with the method parameters
-    /// of `scenario`; clears `dir/state`.
+    /// Writes `dir/site.toml` (on the world folder `world`) and `dir/scenario.toml` for
+    /// `robots` with the method parameters of `scenario`; clears `dir/state`.
     pub fn write(
         dir: &Path,
         tag: &str,
+        world: &Path,
         scenario: &Scenario,
         robots: &[RobotSpec],
     ) -> Result<PrivateSite> {
@@ -163,7 +164,8 @@ impl PrivateSite {
         let addrs: Vec<SocketAddr> = (0..robots.len())
             .map(|i| format!("127.0.0.1:{}", base + 1 + i as u16).parse())
             .collect::<Result<_, _>>()?;
-        let world = std::fs::canonicalize(dcm_world::default_world_dir())?;
+        let world = std::fs::canonicalize(world)
+            .with_context(|| format!("the world folder {}", world.display()))?;
         let mut t = format!(
             "name = {tag:?}\nscenario = {:?}\nworld = {:?}\nstate_dir = {:?}\nipc_prefix = {prefix:?}\n\n",
             scen.display().to_string(),

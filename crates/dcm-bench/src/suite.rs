@@ -495,8 +495,20 @@ pub fn ipc(opts: &Opts, realtime: bool) -> Result<Table> {
 /// The team sizes of the end-to-end benchmark.
 pub const E2E_SIZES: [usize; 4] = [5, 20, 50, 100];
 
-/// Benchmark 5: end to end, N = 5 (the shipped scenario) and random teams of the other sizes
-/// ([`E2E_SIZES`] by default). Writes `e2e.csv` (milliseconds).
+/// The world and scenario of the shipped large-team sites: `config/site-50.toml` runs
+/// `config/scale-50.toml` on the warehouse, `config/site-100.toml` `config/scale-100.toml` on
+/// the corridor (the shipped arena holds no strongly connected random team of 100).
+fn shipped_large_team(n: usize) -> Option<(&'static str, &'static str)> {
+    match n {
+        50 => Some(("data/gen-warehouse", "scale-50.toml")),
+        100 => Some(("data/gen-corridor", "scale-100.toml")),
+        _ => None,
+    }
+}
+
+/// Benchmark 5: end to end ([`E2E_SIZES`] by default): N = 5 the shipped scenario, N = 50
+/// and 100 the shipped large-team sites' scenarios on their worlds, other sizes a random team
+/// on the shipped world. Writes `e2e.csv` (milliseconds).
 pub fn e2e(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
     let flips = if opts.quick { 40 } else { 300 };
     let header = cols(
@@ -506,10 +518,17 @@ pub fn e2e(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
     let hdr: Vec<&str> = header.iter().map(String::as_str).collect();
     let mut t = Table::new(&hdr);
     for &n in sizes {
-        let robots = if n == 5 {
-            env.scenario.robots.clone()
-        } else {
-            scene::team(env, n, 1000 * n as u64 + 7).specs()
+        let large = match shipped_large_team(n) {
+            Some((world, scenario)) => Some(Env::load_from(
+                &scene::workspace_dir().join(world),
+                &scene::config_dir().join(scenario),
+            )?),
+            None => None,
+        };
+        let (env, robots) = match &large {
+            Some(e) => (e, e.scenario.robots.clone()),
+            None if n == 5 => (env, env.scenario.robots.clone()),
+            None => (env, scene::team(env, n, 1000 * n as u64 + 7).specs()),
         };
         let dir = opts.path(&format!("e2e-run-{n}"));
         let r = e2e::run_team(env, &robots, flips, &dir)?;

@@ -583,10 +583,11 @@ pub fn render(dir: &Path) -> Result<String> {
             md,
             "The three daemons (shipped site timing: bridge 50 Hz, controller 20 Hz, deadline \
              40 ms) on a private site; this process plays the robots on their UDP sockets \
-             (protocol v2, the site's keys). Teams: N = 5 the shipped scenario, N = 50 and 100 \
-             the shipped large-team scenarios on their worlds (config/scale-50.toml on the \
-             warehouse, config/scale-100.toml on the corridor), other N a random team on the \
-             shipped world. Only robots whose commanded turn follows their heading are usable; \
+             (protocol v2, the site's keys). Teams: N = 5 the shipped scenario, other N a random \
+             team with far task places on the shipped world (N <= 20) or on the corridor world \
+             (N = 50, 100: the shipped arena holds no connected random team of 100; with the task \
+             hold and the walk back off, since a team of that size is never certified and a held \
+             robot's command does not turn). Only robots whose commanded turn follows their heading are usable; \
              a flip with no answer within 1 s is missed (not in the latency). The robots' \
              control points stand still (so the model holds one point per directed link, \
              Q = N (N - 1)); one robot at a time turns its reported heading to +-0.7 rad about the \

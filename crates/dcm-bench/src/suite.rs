@@ -495,20 +495,14 @@ pub fn ipc(opts: &Opts, realtime: bool) -> Result<Table> {
 /// The team sizes of the end-to-end benchmark.
 pub const E2E_SIZES: [usize; 4] = [5, 20, 50, 100];
 
-/// The world and scenario of the shipped large-team sites: `config/site-50.toml` runs
-/// `config/scale-50.toml` on the warehouse, `config/site-100.toml` `config/scale-100.toml` on
-/// the corridor (the shipped arena holds no strongly connected random team of 100).
-fn shipped_large_team(n: usize) -> Option<(&'static str, &'static str)> {
-    match n {
-        50 => Some(("data/gen-warehouse", "scale-50.toml")),
-        100 => Some(("data/gen-corridor", "scale-100.toml")),
-        _ => None,
-    }
-}
+/// Teams of more than this many robots run on the generated corridor world (10 m x 8 m, as
+/// `config/site-100.toml`): the shipped arena holds no strongly connected random team of 100.
+const E2E_SHIPPED_WORLD_MAX: usize = 20;
 
-/// Benchmark 5: end to end ([`E2E_SIZES`] by default): N = 5 the shipped scenario, N = 50
-/// and 100 the shipped large-team sites' scenarios on their worlds, other sizes a random team
-/// on the shipped world. Writes `e2e.csv` (milliseconds).
+/// Benchmark 5: end to end ([`E2E_SIZES`] by default): N = 5 the shipped scenario, other N
+/// a random team with far task places (the sweep's `random_team`) on the shipped world, or on
+/// the corridor world above [`E2E_SHIPPED_WORLD_MAX`] robots, with the shipped method
+/// parameters. Writes `e2e.csv` (milliseconds).
 pub fn e2e(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
     let flips = if opts.quick { 40 } else { 300 };
     let header = cols(
@@ -518,17 +512,27 @@ pub fn e2e(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
     let hdr: Vec<&str> = header.iter().map(String::as_str).collect();
     let mut t = Table::new(&hdr);
     for &n in sizes {
-        let large = match shipped_large_team(n) {
-            Some((world, scenario)) => Some(Env::load_from(
-                &scene::workspace_dir().join(world),
-                &scene::config_dir().join(scenario),
-            )?),
-            None => None,
+        let large = if n > E2E_SHIPPED_WORLD_MAX {
+            let mut e = Env::load_from(
+                &scene::workspace_dir().join("data/gen-corridor"),
+                &scene::config_dir().join("paper-5.toml"),
+            )?;
+            // The probe sees a latency only while a robot's command turns: a team of 50-100
+            // whose tree is never certified (issue 11: the learner cannot hold ~2,450-9,900
+            // standing links) is held and retraces nothing, u = 0 for nearly every robot. With
+            // the hold and the walk back off, the same pipeline answers with the task's
+            // controls through the same QP.
+            e.scenario.control.hold_task_while_uncertified = false;
+            e.scenario.control.retrace = false;
+            Some(e)
+        } else {
+            None
         };
-        let (env, robots) = match &large {
-            Some(e) => (e, e.scenario.robots.clone()),
-            None if n == 5 => (env, env.scenario.robots.clone()),
-            None => (env, scene::team(env, n, 1000 * n as u64 + 7).specs()),
+        let env = large.as_ref().unwrap_or(env);
+        let robots = if n == 5 {
+            env.scenario.robots.clone()
+        } else {
+            scene::team(env, n, 1000 * n as u64 + 7).specs()
         };
         let dir = opts.path(&format!("e2e-run-{n}"));
         let r = e2e::run_team(env, &robots, flips, &dir)?;

@@ -71,8 +71,14 @@ pub fn scenario_toml(s: &Scenario, name: &str, robots: &[RobotSpec]) -> String {
         c.residual_window
     ));
     t.push_str(&format!(
-        "[control.qp]\nmax_iter = {}\ntime_limit = {:?}\ntol = {:?}\nslack_penalty = {:?}\naccept_violation = {:?}\n\n",
-        c.qp.max_iter, c.qp.time_limit, c.qp.tol, c.qp.slack_penalty, c.qp.accept_violation
+        "[control.qp]\nsolver = \"{}\"\npolygon_sides = {}\nmax_iter = {}\ntime_limit = {:?}\ntol = {:?}\nslack_penalty = {:?}\naccept_violation = {:?}\n\n",
+        c.qp.solver.name(),
+        c.qp.polygon_sides,
+        c.qp.max_iter,
+        c.qp.time_limit,
+        c.qp.tol,
+        c.qp.slack_penalty,
+        c.qp.accept_violation
     ));
     t.push_str(&format!(
         "[data]\neps = {:?}\npsi = {:?}\n",

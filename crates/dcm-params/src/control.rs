@@ -145,10 +145,42 @@ impl Default for ControlParams {
     }
 }
 
+/// The backend that solves the per-step QP (`dcm_core::qp`; config key
+/// `control.qp.solver`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum QpSolver {
+    /// Clarabel's interior point method with the exact speed bound ||u_i|| <= alpha (a
+    /// second-order cone per robot). The default.
+    #[default]
+    Clarabel,
+    /// quadprog's dense Goldfarb-Idnani dual active set method, linear rows only: the
+    /// speed bound becomes the inscribed regular polygon of `polygon_sides` sides
+    /// (conservative: its inradius is alpha cos(pi / K)).
+    Quadprog,
+}
+
+impl QpSolver {
+    /// The config name (`"clarabel"`, `"quadprog"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            QpSolver::Clarabel => "clarabel",
+            QpSolver::Quadprog => "quadprog",
+        }
+    }
+}
+
 /// Solver settings of the per-step QP.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct QpParams {
+    /// The backend (`"clarabel"`, the default, or `"quadprog"`).
+    pub solver: QpSolver,
+    /// Sides K of the polygon inscribed in the speed disc that replaces ||u_i|| <= alpha for
+    /// a backend with linear rows only (quadprog; clarabel keeps the exact disc). Every
+    /// solution lies inside the disc; a speed up to alpha (1 - cos(pi / K)) is given up in
+    /// the worst direction (1.9 % of alpha at K = 16, the default; 0.5 % at K = 32). At least 3.
+    pub polygon_sides: usize,
     /// Iteration limit of one solve.
     pub max_iter: u32,
     /// Wall-clock limit of one solve (s).
@@ -164,6 +196,8 @@ pub struct QpParams {
 impl Default for QpParams {
     fn default() -> Self {
         Self {
+            solver: QpSolver::Clarabel,
+            polygon_sides: 16,
             max_iter: 50,
             time_limit: 0.02,
             tol: 1e-7,

@@ -3,7 +3,7 @@
 //! (`dcm-config`) embeds a [`Scenario`], so every daemon reads the same parameters while
 //! depending only on what it uses: the bridge, which moves packets, links no solver.
 //!
-//! - [`control`]: the control step's parameters ([`ControlParams`], [`QpParams`]);
+//! - [`control`]: the control step's parameters ([`ControlParams`], [`QpParams`], [`QpSolver`]);
 //! - [`model`]: the GP, the data rule, the prior mean, the barrier form and the controller's
 //!   local approximations ([`GpParams`], [`DataRule`], [`PriorMean`], [`BarrierForm`],
 //!   [`LocalParams`]);
@@ -26,7 +26,7 @@ pub mod method;
 pub mod model;
 pub mod scenario;
 
-pub use control::{ControlParams, QpParams};
+pub use control::{ControlParams, QpParams, QpSolver};
 pub use error::{FileError, parse_toml, read_file};
 pub use method::{MccstParams, Method, MethodSpec, Planner, TaskParams};
 pub use model::{BarrierForm, DataRule, GpParams, LocalParams, MAX_LOCAL, PriorMean};

@@ -186,6 +186,9 @@ pub mod bounds {
     pub const MAX_SAFETY_M: f64 = 5.0;
     /// Largest obstacle sphere spacing (m).
     pub const MAX_SPACING_M: f64 = 1.0;
+    /// Most sides of the speed bound's inscribed polygon `control.qp.polygon_sides` (K
+    /// linear rows per robot for a linear-only QP backend).
+    pub const MAX_POLYGON_SIDES: usize = 1024;
     /// Longest warm-up `task.warmup_s` (s).
     pub const MAX_WARMUP_S: f64 = 3600.0;
     /// Range of `data.eps` and `data.psi` (dBm): received WiFi power lies in [-100, 0] dBm;
@@ -245,6 +248,12 @@ impl Scenario {
         }
         if c.qp.max_iter == 0 {
             return bad("control.qp.max_iter", "must be >= 1".into());
+        }
+        if !(3..=MAX_POLYGON_SIDES).contains(&c.qp.polygon_sides) {
+            return bad(
+                "control.qp.polygon_sides",
+                format!("must be in 3..={MAX_POLYGON_SIDES}"),
+            );
         }
         if !(c.residual_window.is_finite() && (0.0..=100_000.0).contains(&c.residual_window)) {
             return bad(
@@ -370,6 +379,10 @@ goal = [-4.0, 3.8]
             ("dt = 5.0\n", "dt"),
             ("[gp]\nbudget = 100000000000\n", "gp.budget"),
             ("[control]\nalpha = 3.0\n", "control.alpha"),
+            (
+                "[control.qp]\npolygon_sides = 2\n",
+                "control.qp.polygon_sides",
+            ),
         ] {
             let t = if extra.starts_with('[') {
                 format!("{MINIMAL}\n{extra}")
@@ -390,5 +403,22 @@ goal = [-4.0, 3.8]
             .unwrap_err()
             .to_string();
         assert!(e.contains("`robots[0].start`"), "{e}");
+    }
+
+    #[test]
+    fn qp_solver_key_parses_and_defaults_to_clarabel() {
+        use crate::QpSolver;
+        let s = Scenario::parse("t.toml", MINIMAL).unwrap();
+        assert_eq!(s.control.qp.solver, QpSolver::Clarabel);
+        assert_eq!(s.control.qp.polygon_sides, 16);
+        let q = format!("{MINIMAL}\n[control.qp]\nsolver = \"quadprog\"\npolygon_sides = 32\n");
+        let s = Scenario::parse("t.toml", &q).unwrap();
+        assert_eq!(s.control.qp.solver, QpSolver::Quadprog);
+        assert_eq!(s.control.qp.polygon_sides, 32);
+        assert!(s.validate_params().is_ok());
+        assert_eq!(QpSolver::Quadprog.name(), "quadprog");
+        let bad = format!("{MINIMAL}\n[control.qp]\nsolver = \"osqp\"\n");
+        let e = Scenario::parse("t.toml", &bad).unwrap_err().to_string();
+        assert!(e.contains("osqp") || e.contains("solver"), "{e}");
     }
 }

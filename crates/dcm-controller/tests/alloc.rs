@@ -2,12 +2,13 @@
 //!
 //! Counting is per thread (a thread-local switch), so only the tick under test is counted.
 //! Every counted allocation is attributed by a backtrace: "inside the QP" when a frame of
-//! `dcm_core::qp::` (`solve`, `solve_once`, which build clarabel's matrices and solver) is on
-//! the stack, "outside" otherwise. The claim: after warm-up, a tick allocates only inside the
-//! QP solver — the stop path allocates nothing at all — for the pure core; the whole IPC tick
-//! (poll, core, publish, log events) adds exactly one small allocation per published message,
-//! inside iceoryx2 0.10's `Publisher::loan_uninit` (an `Rc` of the sample's shared state; not
-//! avoidable through its API).
+//! `dcm_core::qp::` (`solve`, a backend's `solve_once`, which build the solver's matrices;
+//! the files under `dcm-core/src/qp/`) is on the stack, "outside" otherwise. The claim: after
+//! warm-up, a tick allocates only inside the QP solver — the stop path allocates nothing at
+//! all — for the pure core; the whole IPC tick (poll, core, publish, log events) adds exactly
+//! one small allocation per published message, inside iceoryx2 0.10's
+//! `Publisher::loan_uninit` (an `Rc` of the sample's shared state; not avoidable through its
+//! API).
 
 mod common;
 
@@ -48,7 +49,7 @@ fn note(size: usize) {
     let bt = std::backtrace::Backtrace::force_capture().to_string();
     // Frames are matched by path or by source file: with line tables only, an inlined
     // frame carries its bare name (`solve_once`) and its file, not its module path.
-    if bt.contains("dcm_core::qp::") || bt.contains("dcm-core/src/qp.rs") {
+    if bt.contains("dcm_core::qp::") || bt.contains("dcm-core/src/qp/") {
         INSIDE_QP.fetch_add(1, Ordering::Relaxed);
     } else if bt.contains("loan_uninit")
         && (bt.contains("iceoryx2::port::publisher::Publisher") || bt.contains("port/publisher.rs"))

@@ -82,6 +82,7 @@ pub fn render(dir: &Path) -> Result<String> {
     let exact = load(dir, "exact_ranking.csv");
     let ing = load(dir, "ingest.csv");
     let qp = load(dir, "qp.csv");
+    let qp_backends = load(dir, "qp_backends.csv");
     let ipc = load(dir, "ipc.csv");
     let ipc_rt = load(dir, "ipc-rt.csv");
     let e2e = load(dir, "e2e.csv");
@@ -521,6 +522,46 @@ pub fn render(dir: &Path) -> Result<String> {
         writeln!(md)?;
     } else {
         writeln!(md, "(not run: `dcm-bench qp`)\n")?;
+    }
+    if let Some(t) = &qp_backends {
+        writeln!(
+            md,
+            "Backends (`control.qp.solver`) on the same rows of the same ticks, microseconds: \
+             *solve* as above, *relaxed* the recovery QP alone; outcomes solved / recovered / \
+             infeasible / timeout / numerical, *differ* the ticks whose outcome is not \
+             clarabel's; *max du* the largest max_i |u_i - u_i(clarabel)| (m/s) of `solve`, of \
+             the relaxed QP and with the task's u_ref on the held ticks.\n"
+        )?;
+        writeln!(
+            md,
+            "| N | backend | solve p50 | p99 | max | relaxed p50 | p99 | outcomes | differ | relaxed outcomes | differ | max du | relaxed | task u_ref |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        )?;
+        for r in 0..t.rows.len() {
+            let outs = |pre: &str| {
+                ["solved", "recovered", "infeasible", "timeout", "numerical"]
+                    .map(|k| t.text(r, &format!("{pre}{k}")))
+                    .join(" / ")
+            };
+            writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                t.text(r, "n"),
+                t.text(r, "solver"),
+                f(t.num(r, "solve_us_p50"), 1),
+                f(t.num(r, "solve_us_p99"), 1),
+                f(t.num(r, "solve_us_max"), 1),
+                f(t.num(r, "relaxed_us_p50"), 1),
+                f(t.num(r, "relaxed_us_p99"), 1),
+                outs(""),
+                t.text(r, "outcome_diffs"),
+                outs("relaxed_"),
+                t.text(r, "relaxed_outcome_diffs"),
+                t.text(r, "max_du"),
+                t.text(r, "max_du_relaxed"),
+                t.text(r, "max_du_task"),
+            )?;
+        }
+        writeln!(md)?;
     }
 
     // 4. IPC.

@@ -386,7 +386,8 @@ pub fn ingest_throughput(env: &Env, opts: &Opts) -> Result<Table> {
     Ok(t)
 }
 
-/// Benchmark 3: the QP alone. Writes `qp.csv`.
+/// Benchmark 3: the QP alone. Writes `qp.csv` (clarabel, milliseconds) and
+/// `qp_backends.csv` (every backend on the same rows, microseconds).
 pub fn qp(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
     let ticks = if opts.quick { 40 } else { 300 };
     machine::pin_to_cpu(1);
@@ -409,6 +410,39 @@ pub fn qp(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
     );
     let hdr: Vec<&str> = header.iter().map(String::as_str).collect();
     let mut t = Table::new(&hdr);
+    // The backend comparison (microseconds): every backend on the same rows.
+    let header_b = cols(
+        &[
+            "n",
+            "solver",
+            "solved",
+            "recovered",
+            "infeasible",
+            "timeout",
+            "numerical",
+            "outcome_diffs",
+            "max_du",
+            "relaxed_solved",
+            "relaxed_recovered",
+            "relaxed_infeasible",
+            "relaxed_timeout",
+            "relaxed_numerical",
+            "relaxed_outcome_diffs",
+            "max_du_relaxed",
+            "max_du_task",
+            "task_compared",
+            "held_ticks",
+            "max_u_task",
+            "task_solved",
+            "task_recovered",
+            "task_infeasible",
+            "task_timeout",
+            "task_numerical",
+        ],
+        &["solve_us", "relaxed_us", "task_us"],
+    );
+    let hdr_b: Vec<&str> = header_b.iter().map(String::as_str).collect();
+    let mut tb = Table::new(&hdr_b);
     qpbench::run(env, sizes, 1000, ticks, |r| {
         println!(
             "qp    N={:3}: solve p50 {:.3} p99 {:.3} max {:.3} ms | relaxed p50 {:.3} p99 {:.3} ms | hard (feasible) p50 {:.3} ms | rows {:.0}/{:.0}/{:.0} | outcomes {:?}, {} prechecked, {} row mismatches",
@@ -440,8 +474,52 @@ pub fn qp(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
             row.extend(ms_vals(s));
         }
         t.push(row);
+        for b in &r.backends {
+            println!(
+                "qp    N={:3} {:>9}: solve p50 {:9.1} p99 {:9.1} max {:9.1} us | relaxed p50 {:9.1} p99 {:9.1} max {:9.1} us | outcomes {:?} ({} differ from clarabel), relaxed {:?} ({} differ) | max |du| {:.2e} (relaxed {:.2e}, task u_ref {:.2e} over {} ticks) m/s | {} held ticks, task |u_ref| <= {:.3} m/s, task outcomes {:?}, task solve p50 {:.1} p99 {:.1} max {:.1} us",
+                r.n,
+                b.solver.name(),
+                b.solve.p50,
+                b.solve.p99,
+                b.solve.max,
+                b.relaxed.p50,
+                b.relaxed.p99,
+                b.relaxed.max,
+                b.outcomes,
+                b.outcome_diffs,
+                b.relaxed_outcomes,
+                b.relaxed_outcome_diffs,
+                b.max_du,
+                b.max_du_relaxed,
+                b.max_du_task,
+                b.task_compared,
+                r.held,
+                r.max_u_task,
+                b.task_outcomes,
+                b.task.p50,
+                b.task.p99,
+                b.task.max
+            );
+            let mut row = vec![r.n.to_string(), b.solver.name().to_string()];
+            row.extend(b.outcomes.iter().map(|v| v.to_string()));
+            row.push(b.outcome_diffs.to_string());
+            row.push(format!("{:.3e}", b.max_du));
+            row.extend(b.relaxed_outcomes.iter().map(|v| v.to_string()));
+            row.push(b.relaxed_outcome_diffs.to_string());
+            row.push(format!("{:.3e}", b.max_du_relaxed));
+            row.push(format!("{:.3e}", b.max_du_task));
+            row.push(b.task_compared.to_string());
+            row.push(r.held.to_string());
+            row.push(format!("{:.4}", r.max_u_task));
+            row.extend(b.task_outcomes.iter().map(|v| v.to_string()));
+            for s in [&b.solve, &b.relaxed, &b.task] {
+                row.extend(summary_vals(s, 1));
+            }
+            tb.push(row);
+        }
     })?;
     t.write_csv(&opts.path("qp.csv"))?;
+    tb.write_csv(&opts.path("qp_backends.csv"))?;
     Ok(t)
 }
 

@@ -6,9 +6,9 @@
 //! behind one interface with interchangeable backends, chosen by [`QpParams::solver`]
 //! (config key `control.qp.solver`):
 //!
-//! - [`QpSolver::Clarabel`] (the default, [`clarabel`](self::clarabel)): clarabel's interior
+//! - [`QpSolver::Clarabel`] (the default, [`clarabel`]): clarabel's interior
 //!   point method; the speed bound is exact (one second-order cone per robot).
-//! - [`QpSolver::Quadprog`] ([`quadprog`](self::quadprog)): quadprog's dense
+//! - [`QpSolver::Quadprog`] ([`quadprog`]): quadprog's dense
 //!   Goldfarb-Idnani dual active set method. It takes linear rows only, so the disc becomes
 //!   the regular K-gon inscribed in it ([`QpParams::polygon_sides`], [`polygon`]): every
 //!   solution satisfies the disc bound (safety first), at the price of a speed up to

@@ -53,6 +53,16 @@ impl ScenarioExt for Scenario {
 
     fn validate_map(&self, map: &OccupancyMap) -> Result<(), ScenarioError> {
         self.validate_params()?;
+        if !dcm_core::qp::solver_available(self.control.qp.solver) {
+            return Err(invalid(
+                self,
+                "control.qp.solver",
+                format!(
+                    "this build has no {:?} backend (quadprog is GPL-2.0 and optional: build with `--features dcm-core/qp-quadprog`)",
+                    self.control.qp.solver.name()
+                ),
+            ));
+        }
         let need = self.obstacle_radius();
         let b = map.bounds();
         for (i, (s, g)) in self.starts().iter().zip(&self.goals()).enumerate() {

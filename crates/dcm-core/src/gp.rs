@@ -640,6 +640,29 @@ mod tests {
         }
     }
 
+    /// Asserts L L^T = K + diag(noise) of `gp`'s active points, built afresh, and a zero upper
+    /// triangle (`what` names the case in a failure).
+    fn assert_fresh_factor(gp: &OnlineGp, what: &str) {
+        let q = gp.len();
+        let l = gp.cholesky();
+        for i in 0..q {
+            for j in 0..q {
+                let mut s = 0.0;
+                for t in 0..q {
+                    s += l[(i, t)] * l[(j, t)];
+                }
+                let mut kij = gp.kernel(&gp.inputs()[i], &gp.inputs()[j]);
+                if i == j {
+                    kij += gp.point_noise(i);
+                }
+                assert!((s - kij).abs() < 1e-9, "{what} ({i},{j}) {s} vs {kij}");
+                if j > i {
+                    assert_eq!(l[(i, j)], 0.0);
+                }
+            }
+        }
+    }
+
     #[test]
     fn incremental_equals_fresh_factorisation_after_appends_merges_evictions() {
         let params = GpParams {
@@ -671,23 +694,7 @@ mod tests {
         assert!(evictions > 50 && merges > 20, "{evictions} {merges}");
         assert_eq!(gp.len(), 40);
         // L L^T equals K + diag(noise) built afresh.
-        let l = gp.cholesky();
-        for i in 0..gp.len() {
-            for j in 0..gp.len() {
-                let mut s = 0.0;
-                for t in 0..gp.len() {
-                    s += l[(i, t)] * l[(j, t)];
-                }
-                let mut k = gp.kernel(&gp.inputs()[i], &gp.inputs()[j]);
-                if i == j {
-                    k += gp.point_noise(i);
-                }
-                assert!((s - k).abs() < 1e-9, "({i},{j}) {s} vs {k}");
-                if j > i {
-                    assert_eq!(l[(i, j)], 0.0);
-                }
-            }
-        }
+        assert_fresh_factor(&gp, "after 600 offers");
         for _ in 0..20 {
             let xs = rand_input(&mut rng);
             let p = gp.posterior(&xs);
@@ -721,23 +728,7 @@ mod tests {
             let mut left = before.clone();
             left.remove(k);
             assert_eq!(gp.inputs(), &left[..]);
-            let l = gp.cholesky();
-            for i in 0..q {
-                for j in 0..q {
-                    let mut s = 0.0;
-                    for t in 0..q {
-                        s += l[(i, t)] * l[(j, t)];
-                    }
-                    let mut kij = gp.kernel(&left[i], &left[j]);
-                    if i == j {
-                        kij += gp.point_noise(i);
-                    }
-                    assert!((s - kij).abs() < 1e-9, "k {k} ({i},{j}) {s} vs {kij}");
-                    if j > i {
-                        assert_eq!(l[(i, j)], 0.0);
-                    }
-                }
-            }
+            assert_fresh_factor(&gp, &format!("removed {k}"));
         }
     }
 
@@ -773,24 +764,7 @@ mod tests {
                 gp.add(x, x[0] * x[3] + rng.random_range(-1.0..1.0))
                     .unwrap();
             }
-            let q = gp.len();
-            let l = gp.cholesky();
-            for i in 0..q {
-                for j in 0..q {
-                    let mut s = 0.0;
-                    for t in 0..q {
-                        s += l[(i, t)] * l[(j, t)];
-                    }
-                    let mut kij = gp.kernel(&gp.inputs()[i], &gp.inputs()[j]);
-                    if i == j {
-                        kij += gp.point_noise(i);
-                    }
-                    assert!((s - kij).abs() < 1e-9, "step {step} ({i},{j}) {s} vs {kij}");
-                    if j > i {
-                        assert_eq!(l[(i, j)], 0.0);
-                    }
-                }
-            }
+            assert_fresh_factor(&gp, &format!("step {step}"));
         }
         assert!(
             removed_front > 30 && removed_back > 30 && moved > 5,

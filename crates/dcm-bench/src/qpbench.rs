@@ -100,6 +100,123 @@ pub struct QpResult {
     pub backends: Vec<BackendResult>,
 }
 
+/// One backend's answers on one tick: the outcome and controls of `solve`, of the relaxed QP
+/// alone and of `solve` with the task's u_ref (on a tick that was not held: `solve`'s).
+struct Answers {
+    solve: QpOutcome,
+    relaxed: QpOutcome,
+    task: QpOutcome,
+    u_solve: Vec<Vec2>,
+    u_relaxed: Vec<Vec2>,
+    u_task: Vec<Vec2>,
+}
+
+impl Answers {
+    fn new(n: usize) -> Self {
+        Self {
+            solve: QpOutcome::Solved,
+            relaxed: QpOutcome::Solved,
+            task: QpOutcome::Solved,
+            u_solve: vec![Vec2::zeros(); n],
+            u_relaxed: vec![Vec2::zeros(); n],
+            u_task: vec![Vec2::zeros(); n],
+        }
+    }
+}
+
+/// One backend's tallies over a team size's ticks (times in us), [`BackendResult`] to be.
+#[derive(Default)]
+struct Tally {
+    solve: Vec<f64>,
+    relaxed: Vec<f64>,
+    task: Vec<f64>,
+    outcomes: [usize; 5],
+    relaxed_outcomes: [usize; 5],
+    task_outcomes: [usize; 5],
+    outcome_diffs: usize,
+    relaxed_outcome_diffs: usize,
+    max_du: f64,
+    max_du_relaxed: f64,
+    max_du_task: f64,
+    task_compared: usize,
+}
+
+/// The time of `f` in microseconds, with its result.
+fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
+    let t = Instant::now();
+    let v = f();
+    (v, t.elapsed().as_secs_f64() * 1e6)
+}
+
+impl Tally {
+    /// Solves one tick's rows with `p` (the relaxed QP too, and the task's u_ref when the
+    /// tick was `held`) into `a`, timing and counting each.
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        &mut self,
+        p: &QpParams,
+        u_ref: &[Vec2],
+        u_task: &[Vec2],
+        held: bool,
+        rows: &[CbfRow],
+        alpha: f64,
+        a: &mut Answers,
+    ) {
+        let ((so, _), us) = timed(|| solve(u_ref, rows, alpha, p, &mut a.u_solve));
+        self.solve.push(us);
+        self.outcomes[outcome_index(so)] += 1;
+        let ((ro, _), us) = timed(|| solve_relaxed(u_ref, rows, alpha, p, &mut a.u_relaxed));
+        self.relaxed.push(us);
+        self.relaxed_outcomes[outcome_index(ro)] += 1;
+        a.task = if held {
+            let ((to, _), us) = timed(|| solve(u_task, rows, alpha, p, &mut a.u_task));
+            self.task.push(us);
+            self.task_outcomes[outcome_index(to)] += 1;
+            to
+        } else {
+            a.u_task.copy_from_slice(&a.u_solve);
+            so
+        };
+        (a.solve, a.relaxed) = (so, ro);
+    }
+
+    /// Counts where this tick's answers `a` differ from the reference's `r`.
+    fn compare(&mut self, a: &Answers, r: &Answers) {
+        self.outcome_diffs += usize::from(a.solve != r.solve);
+        if a.solve.is_usable() && r.solve.is_usable() {
+            self.max_du = self.max_du.max(max_diff(&r.u_solve, &a.u_solve));
+        }
+        self.relaxed_outcome_diffs += usize::from(a.relaxed != r.relaxed);
+        if a.relaxed.is_usable() && r.relaxed.is_usable() {
+            self.max_du_relaxed = self
+                .max_du_relaxed
+                .max(max_diff(&r.u_relaxed, &a.u_relaxed));
+        }
+        if a.task.is_usable() && r.task.is_usable() {
+            self.max_du_task = self.max_du_task.max(max_diff(&r.u_task, &a.u_task));
+            self.task_compared += 1;
+        }
+    }
+
+    fn finish(&self, solver: QpSolver) -> BackendResult {
+        BackendResult {
+            solver,
+            solve: Summary::of(&self.solve),
+            relaxed: Summary::of(&self.relaxed),
+            outcomes: self.outcomes,
+            outcome_diffs: self.outcome_diffs,
+            max_du: self.max_du,
+            relaxed_outcomes: self.relaxed_outcomes,
+            relaxed_outcome_diffs: self.relaxed_outcome_diffs,
+            max_du_relaxed: self.max_du_relaxed,
+            max_du_task: self.max_du_task,
+            task_compared: self.task_compared,
+            task_outcomes: self.task_outcomes,
+            task: Summary::of(&self.task),
+        }
+    }
+}
+
 fn max_diff(a: &[Vec2], b: &[Vec2]) -> f64 {
     a.iter()
         .zip(b)
@@ -145,40 +262,23 @@ pub fn run(
         let mut rng = ChaCha8Rng::seed_from_u64(n as u64);
         let mut x = team.x.clone();
         let mut u = vec![Vec2::zeros(); n];
-        let mut u2 = vec![Vec2::zeros(); n];
         let mut u_ref = vec![Vec2::zeros(); n];
         let mut measured = vec![false; n * n];
         let mut reads = vec![];
         let mut r: Vec<CbfRow> = vec![];
-        let (mut t_solve, mut t_relaxed, mut t_hard) = (vec![], vec![], vec![]);
-        let mut outcomes = [0usize; 5];
+        let mut t_hard = vec![];
         let mut rows = [0.0f64; 3];
         let mut row_mismatches = 0usize;
         let mut prechecked = 0usize;
-        let others: Vec<QpParams> = BACKENDS[1..]
+        // Clarabel (the reference, `BACKENDS[0]`) first, then the others on the same rows.
+        let backend_params: Vec<QpParams> = BACKENDS
             .iter()
             .map(|&solver| QpParams { solver, ..params })
             .collect();
-        let mut u3 = vec![Vec2::zeros(); n];
-        let mut u_rc = vec![Vec2::zeros(); n];
-        let mut u_tc = vec![Vec2::zeros(); n];
+        let mut tallies: Vec<Tally> = BACKENDS.iter().map(|_| Tally::default()).collect();
+        let (mut reference, mut other) = (Answers::new(n), Answers::new(n));
         let mut u_task = vec![Vec2::zeros(); n];
         let mut held = 0usize;
-        let mut rel_outcomes = [0usize; 5];
-        let mut o_solve = vec![vec![]; others.len()];
-        let mut o_relaxed = vec![vec![]; others.len()];
-        let mut o_outcomes = vec![[0usize; 5]; others.len()];
-        let mut o_diffs = vec![0usize; others.len()];
-        let mut o_du = vec![0.0f64; others.len()];
-        let mut o_rel_outcomes = vec![[0usize; 5]; others.len()];
-        let mut o_rel_diffs = vec![0usize; others.len()];
-        let mut o_du_rel = vec![0.0f64; others.len()];
-        let mut o_du_task = vec![0.0f64; others.len()];
-        let mut o_task_compared = vec![0usize; others.len()];
-        let mut o_task_outcomes = vec![[0usize; 5]; others.len()];
-        let mut task_outcomes = [0usize; 5];
-        let mut t_task = vec![];
-        let mut o_task = vec![vec![]; others.len()];
         let mut max_u_task = 0.0f64;
         for _ in 0..ticks {
             scene::readings(env, &x, &mut rng, &mut reads);
@@ -218,62 +318,26 @@ pub fn run(
             for (a, c) in rows.iter_mut().zip(counts) {
                 *a += c as f64;
             }
-            let t = Instant::now();
-            let (so, _) = solve(&u_ref, &r, control.alpha, &params, &mut u2);
-            t_solve.push(t.elapsed().as_secs_f64() * 1e6);
-            outcomes[outcome_index(so)] += 1;
-            let t = Instant::now();
-            let (ro, _) = solve_relaxed(&u_ref, &r, control.alpha, &params, &mut u_rc);
-            t_relaxed.push(t.elapsed().as_secs_f64() * 1e6);
-            rel_outcomes[outcome_index(ro)] += 1;
-            // The task's nominal on a held tick (the rows against the goal-seeking u_ref).
-            let to = if report.task_held {
-                let t = Instant::now();
-                let to = solve(&u_task, &r, control.alpha, &params, &mut u_tc).0;
-                t_task.push(t.elapsed().as_secs_f64() * 1e6);
-                task_outcomes[outcome_index(to)] += 1;
-                to
-            } else {
-                u_tc.copy_from_slice(&u2);
-                so
-            };
-            // The other backends on the same rows.
-            for (b, op) in others.iter().enumerate() {
-                let t = Instant::now();
-                let (oo, _) = solve(&u_ref, &r, control.alpha, op, &mut u3);
-                o_solve[b].push(t.elapsed().as_secs_f64() * 1e6);
-                o_outcomes[b][outcome_index(oo)] += 1;
-                o_diffs[b] += usize::from(oo != so);
-                if oo.is_usable() && so.is_usable() {
-                    o_du[b] = o_du[b].max(max_diff(&u2, &u3));
-                }
-                if !report.task_held && oo.is_usable() && so.is_usable() {
-                    o_du_task[b] = o_du_task[b].max(max_diff(&u2, &u3));
-                    o_task_compared[b] += 1;
-                }
-                let t = Instant::now();
-                let (oro, _) = solve_relaxed(&u_ref, &r, control.alpha, op, &mut u3);
-                o_relaxed[b].push(t.elapsed().as_secs_f64() * 1e6);
-                o_rel_outcomes[b][outcome_index(oro)] += 1;
-                o_rel_diffs[b] += usize::from(oro != ro);
-                if oro.is_usable() && ro.is_usable() {
-                    o_du_rel[b] = o_du_rel[b].max(max_diff(&u_rc, &u3));
-                }
-                if report.task_held {
-                    let t = Instant::now();
-                    let (oto, _) = solve(&u_task, &r, control.alpha, op, &mut u3);
-                    o_task[b].push(t.elapsed().as_secs_f64() * 1e6);
-                    o_task_outcomes[b][outcome_index(oto)] += 1;
-                    if oto.is_usable() && to.is_usable() {
-                        o_du_task[b] = o_du_task[b].max(max_diff(&u_tc, &u3));
-                        o_task_compared[b] += 1;
-                    }
-                }
+            let alpha = control.alpha;
+            let held_tick = report.task_held;
+            tallies[0].run(
+                &backend_params[0],
+                &u_ref,
+                &u_task,
+                held_tick,
+                &r,
+                alpha,
+                &mut reference,
+            );
+            for (tally, op) in tallies[1..].iter_mut().zip(&backend_params[1..]) {
+                tally.run(op, &u_ref, &u_task, held_tick, &r, alpha, &mut other);
+                tally.compare(&other, &reference);
             }
+            let (so, u2) = (reference.solve, &reference.u_solve);
             // Solved again, the step's rows give the step's outcome and controls.
             let du = u
                 .iter()
-                .zip(&u2)
+                .zip(u2)
                 .map(|(a, b)| (a - b).norm())
                 .fold(0.0f64, f64::max);
             // Clarabel's time limit is wall clock: a tick where either solve timed out may
@@ -287,7 +351,7 @@ pub fn run(
             row_mismatches += usize::from(counts != report.rows || differs);
             prechecked += usize::from(r.iter().any(|row| cannot_hold(row, control.alpha)));
             if so == QpOutcome::Solved {
-                t_hard.push(*t_solve.last().unwrap_or(&0.0));
+                t_hard.push(*tallies[0].solve.last().unwrap_or(&0.0));
             }
             if report.outcome.is_some_and(QpOutcome::is_usable) {
                 for (xi, ui) in x.iter_mut().zip(&u) {
@@ -296,46 +360,19 @@ pub fn run(
             }
         }
         let m = ticks.max(1) as f64;
-        let mut backends = vec![BackendResult {
-            solver: BACKENDS[0],
-            solve: Summary::of(&t_solve),
-            relaxed: Summary::of(&t_relaxed),
-            outcomes,
-            outcome_diffs: 0,
-            max_du: 0.0,
-            relaxed_outcomes: rel_outcomes,
-            relaxed_outcome_diffs: 0,
-            max_du_relaxed: 0.0,
-            max_du_task: 0.0,
-            task_compared: 0,
-            task_outcomes,
-            task: Summary::of(&t_task),
-        }];
-        for (b, op) in others.iter().enumerate() {
-            backends.push(BackendResult {
-                solver: op.solver,
-                solve: Summary::of(&o_solve[b]),
-                relaxed: Summary::of(&o_relaxed[b]),
-                outcomes: o_outcomes[b],
-                outcome_diffs: o_diffs[b],
-                max_du: o_du[b],
-                relaxed_outcomes: o_rel_outcomes[b],
-                relaxed_outcome_diffs: o_rel_diffs[b],
-                max_du_relaxed: o_du_rel[b],
-                max_du_task: o_du_task[b],
-                task_compared: o_task_compared[b],
-                task_outcomes: o_task_outcomes[b],
-                task: Summary::of(&o_task[b]),
-            });
-        }
+        let backends: Vec<BackendResult> = tallies
+            .iter()
+            .zip(BACKENDS)
+            .map(|(t, &solver)| t.finish(solver))
+            .collect();
         let res = QpResult {
             n,
             vars: 2 * n,
             rows: rows.map(|r| r / m),
-            solve: Summary::of(&t_solve),
-            relaxed: Summary::of(&t_relaxed),
+            solve: backends[0].solve,
+            relaxed: backends[0].relaxed,
             hard_feasible: Summary::of(&t_hard),
-            outcomes,
+            outcomes: backends[0].outcomes,
             row_mismatches,
             prechecked,
             held,

@@ -579,8 +579,9 @@ const E2E_SHIPPED_WORLD_MAX: usize = 20;
 
 /// Benchmark 5: end to end ([`E2E_SIZES`] by default): N = 5 the shipped scenario, other N
 /// a random team with far task places (the sweep's `random_team`) on the shipped world, or on
-/// the corridor world above [`E2E_SHIPPED_WORLD_MAX`] robots, with the shipped method
-/// parameters. Writes `e2e.csv` (milliseconds).
+/// the corridor world above [`E2E_SHIPPED_WORLD_MAX`] robots; the shipped method parameters,
+/// with the task hold and the walk back off on the corridor (see there). Writes `e2e.csv`
+/// (milliseconds).
 pub fn e2e(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
     let flips = if opts.quick { 40 } else { 300 };
     let header = cols(
@@ -589,24 +590,28 @@ pub fn e2e(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
     );
     let hdr: Vec<&str> = header.iter().map(String::as_str).collect();
     let mut t = Table::new(&hdr);
+    // Loaded once, for every size that needs it.
+    let large = if sizes.iter().any(|&n| n > E2E_SHIPPED_WORLD_MAX) {
+        let mut e = Env::load_from(
+            &scene::workspace_dir().join("data/gen-corridor"),
+            &scene::config_dir().join("paper-5.toml"),
+        )?;
+        // The probe sees a latency only while a robot's command turns: a team of 50-100
+        // whose tree is never certified (issue 11: the learner cannot hold ~2,450-9,900
+        // standing links) is held and retraces nothing, u = 0 for nearly every robot. With
+        // the hold and the walk back off, the same pipeline answers with the task's
+        // controls through the same QP.
+        e.scenario.control.hold_task_while_uncertified = false;
+        e.scenario.control.retrace = false;
+        Some(e)
+    } else {
+        None
+    };
     for &n in sizes {
-        let large = if n > E2E_SHIPPED_WORLD_MAX {
-            let mut e = Env::load_from(
-                &scene::workspace_dir().join("data/gen-corridor"),
-                &scene::config_dir().join("paper-5.toml"),
-            )?;
-            // The probe sees a latency only while a robot's command turns: a team of 50-100
-            // whose tree is never certified (issue 11: the learner cannot hold ~2,450-9,900
-            // standing links) is held and retraces nothing, u = 0 for nearly every robot. With
-            // the hold and the walk back off, the same pipeline answers with the task's
-            // controls through the same QP.
-            e.scenario.control.hold_task_while_uncertified = false;
-            e.scenario.control.retrace = false;
-            Some(e)
-        } else {
-            None
+        let env = match &large {
+            Some(e) if n > E2E_SHIPPED_WORLD_MAX => e,
+            _ => env,
         };
-        let env = large.as_ref().unwrap_or(env);
         let robots = if n == 5 {
             env.scenario.robots.clone()
         } else {

@@ -78,12 +78,30 @@ pub trait DataRuleExt: Borrow<DataRule> {
         weight: u32,
         counts: &mut IngestCounts,
     ) -> Result<(), GpError> {
+        let noise = gp.params().noise_var;
+        self.offer_with_noise(gp, tx, rx, rssi, weight, noise, counts)
+    }
+
+    /// [`DataRuleExt::offer_weighted`] with the noise variance of one of its readings
+    /// (dB^2; [`OnlineGp::add_with_noise`], e.g. the link's own estimate,
+    /// `dcm_core::noise`).
+    #[allow(clippy::too_many_arguments)]
+    fn offer_with_noise(
+        &self,
+        gp: &mut OnlineGp,
+        tx: Vec2,
+        rx: Vec2,
+        rssi: f64,
+        weight: u32,
+        read_var: f64,
+        counts: &mut IngestCounts,
+    ) -> Result<(), GpError> {
         if !self.admits(rssi, counts) {
             return Ok(());
         }
         let rule: &DataRule = self.borrow();
         let (m, _, _) = rule.prior.label_mean(tx, rx, rule.eps);
-        match gp.add_weighted(link_input(tx, rx), rssi - rule.eps - m, weight) {
+        match gp.add_with_noise(link_input(tx, rx), rssi - rule.eps - m, weight, read_var) {
             Ok(Admission::Merged(_)) => counts.merged += 1,
             Ok(Admission::Appended) => counts.appended += 1,
             Ok(Admission::AppendedWithEviction) => {

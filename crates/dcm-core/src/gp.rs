@@ -85,6 +85,9 @@ pub struct OnlineGp {
     y: Vec<f64>,
     /// Number of samples merged into each active point.
     count: Vec<u32>,
+    /// Noise variance of one reading at each active point (dB^2): the mean of its merged
+    /// samples' per-reading noise ([`OnlineGp::add_with_noise`]; `noise_var` by default).
+    read_var: Vec<f64>,
     /// Logical time of the last update of each point (for LRU eviction).
     touched: Vec<u64>,
     clock: u64,
@@ -116,6 +119,7 @@ impl OnlineGp {
             x: Vec::with_capacity(q),
             y: Vec::with_capacity(q),
             count: Vec::with_capacity(q),
+            read_var: Vec::with_capacity(q),
             touched: Vec::with_capacity(q),
             clock: 0,
             l: Mat::zeros(q + q / 4 + 1, q + q / 4 + 1),
@@ -159,13 +163,19 @@ impl OnlineGp {
         &self.count
     }
 
-    /// Noise variance of active point `i` (dB^2).
+    /// Noise variance of active point `i` (dB^2): its per-reading noise over
+    /// `min(count, count_cap)`.
     pub fn point_noise(&self, i: usize) -> f64 {
-        self.noise_for(self.count[i])
+        self.noise_for(self.read_var[i], self.count[i])
     }
 
-    fn noise_for(&self, count: u32) -> f64 {
-        self.params.noise_var / f64::from(count.clamp(1, self.params.count_cap.max(1)))
+    /// The per-reading noise variance of each active point (dB^2).
+    pub fn reading_noise(&self) -> &[f64] {
+        &self.read_var
+    }
+
+    fn noise_for(&self, read_var: f64, count: u32) -> f64 {
+        read_var / f64::from(count.clamp(1, self.params.count_cap.max(1)))
     }
 
     /// The squared-exponential kernel k(a, b) = sigma_f^2 exp(-||a - b||^2 / (2 l^2)).
@@ -209,7 +219,24 @@ impl OnlineGp {
     /// one point, whose label is their running mean and whose noise variance is
     /// `noise_var / min(count, count_cap)`. A weight of 0 counts as 1.
     pub fn add_weighted(&mut self, x: GpInput, y: f64, weight: u32) -> Result<Admission, GpError> {
-        if !y.is_finite() || x.iter().any(|v| !v.is_finite()) {
+        self.add_with_noise(x, y, weight, self.params.noise_var)
+    }
+
+    /// [`OnlineGp::add_weighted`] with the noise variance of one of its readings (dB^2)
+    /// instead of `noise_var` (heteroscedastic noise, e.g. estimated per link from the
+    /// readings themselves, `dcm_core::noise`). A merged point's per-reading noise is the
+    /// weighted mean of its samples'; non-finite or non-positive noise is rejected.
+    pub fn add_with_noise(
+        &mut self,
+        x: GpInput,
+        y: f64,
+        weight: u32,
+        read_var: f64,
+    ) -> Result<Admission, GpError> {
+        if !y.is_finite() || x.iter().any(|v| !v.is_finite()) || !read_var.is_finite() {
+            return Err(GpError::NonFinite);
+        }
+        if read_var <= 0.0 {
             return Err(GpError::NonFinite);
         }
         let weight = weight.max(1);
@@ -225,7 +252,7 @@ impl OnlineGp {
             }
         }
         if let Some(i) = best {
-            self.merge(i, y, weight)?;
+            self.merge(i, y, weight, read_var)?;
             return Ok(Admission::Merged(i));
         }
         let evicted = if self.len() == self.params.budget {
@@ -241,7 +268,7 @@ impl OnlineGp {
         } else {
             false
         };
-        self.append(x, y, weight)?;
+        self.append(x, y, weight, read_var)?;
         Ok(if evicted {
             Admission::AppendedWithEviction
         } else {
@@ -249,24 +276,29 @@ impl OnlineGp {
         })
     }
 
-    fn merge(&mut self, i: usize, y: f64, weight: u32) -> Result<(), GpError> {
+    fn merge(&mut self, i: usize, y: f64, weight: u32, read_var: f64) -> Result<(), GpError> {
         let c = self.count[i];
-        let old_noise = self.noise_for(c);
-        let new_noise = self.noise_for(c.saturating_add(weight));
+        let old_noise = self.noise_for(self.read_var[i], c);
         self.count[i] = c.saturating_add(weight);
         let n = f64::from(self.count[i]);
-        self.y[i] += (y - self.y[i]) * f64::from(weight) / n;
+        let share = f64::from(weight) / n;
+        self.y[i] += (y - self.y[i]) * share;
+        if read_var != self.read_var[i] {
+            self.read_var[i] += (read_var - self.read_var[i]) * share;
+        }
+        let new_noise = self.noise_for(self.read_var[i], self.count[i]);
         self.touched[i] = self.clock;
         self.alpha_dirty = true;
         let delta = old_noise - new_noise;
-        if delta > 0.0 {
-            // K' = K - delta e_i e_i^T: a rank-one downdate of the trailing block from row i.
+        if delta != 0.0 {
+            // K' = K - delta e_i e_i^T: a rank-one downdate (delta > 0) or update (delta < 0,
+            // noisier readings) of the trailing block from row i.
             let q = self.len();
             let m = q - i;
             let mut w = self.col.as_mut().submatrix_mut(0, 0, m, 1);
             w.fill(0.0);
-            w[(0, 0)] = delta.sqrt();
-            let mut a = [-1.0];
+            w[(0, 0)] = delta.abs().sqrt();
+            let mut a = [-delta.signum()];
             let o = self.off;
             let lt = self.l.as_mut().submatrix_mut(o + i, o + i, m, m);
             rank_r_update_clobber(
@@ -279,7 +311,7 @@ impl OnlineGp {
         Ok(())
     }
 
-    fn append(&mut self, x: GpInput, y: f64, weight: u32) -> Result<(), GpError> {
+    fn append(&mut self, x: GpInput, y: f64, weight: u32, read_var: f64) -> Result<(), GpError> {
         let q = self.len();
         if self.off + q >= self.l.nrows() {
             self.move_to_origin();
@@ -296,7 +328,7 @@ impl OnlineGp {
         for i in 0..q {
             ss += self.col[(i, 0)] * self.col[(i, 0)];
         }
-        let d = self.sf2 + self.noise_for(weight) - ss;
+        let d = self.sf2 + self.noise_for(read_var, weight) - ss;
         if d <= 1e-12 * self.sf2 || !d.is_finite() {
             return Err(GpError::NotPositiveDefinite);
         }
@@ -308,6 +340,7 @@ impl OnlineGp {
         self.x.push(x);
         self.y.push(y);
         self.count.push(weight);
+        self.read_var.push(read_var);
         self.touched.push(self.clock);
         self.alpha_dirty = true;
         Ok(())
@@ -378,6 +411,7 @@ impl OnlineGp {
         self.x.remove(k);
         self.y.remove(k);
         self.count.remove(k);
+        self.read_var.remove(k);
         self.touched.remove(k);
         self.alpha_dirty = true;
         Ok(())
@@ -661,6 +695,113 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Heteroscedastic noise (`add_with_noise`): a point's noise is the weighted mean of its
+    /// samples' per-reading noise over min(count, cap), kept by the test's own bookkeeping;
+    /// after random appends and merges whose noise goes down and up (rank-one downdates and
+    /// updates), L L^T is K + diag(that noise) built afresh and the posterior mean and
+    /// variance equal a dense solve with it.
+    #[test]
+    fn per_reading_noise_merges_down_and_up_and_matches_a_fresh_factorisation() {
+        let params = GpParams {
+            budget: 64,
+            merge_radius: 0.05,
+            count_cap: 16,
+            ..GpParams::default()
+        };
+        let mut gp = OnlineGp::new(params, 4).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let sites: Vec<GpInput> = (0..12).map(|_| rand_input(&mut rng)).collect();
+        // Per site: total weight, weighted sum of per-reading noise, weighted sum of labels.
+        let mut book = vec![(0u32, 0.0f64, 0.0f64); sites.len()];
+        let (mut ups, mut downs) = (0, 0);
+        for _ in 0..400 {
+            let s = rng.random_range(0..sites.len());
+            let w = rng.random_range(1..4u32);
+            let v = rng.random_range(0.5..20.0);
+            let y = rng.random_range(-5.0..5.0);
+            let before = gp
+                .inputs()
+                .iter()
+                .position(|x| *x == sites[s])
+                .map(|i| gp.point_noise(i));
+            gp.add_with_noise(sites[s], y, w, v).unwrap();
+            let b = &mut book[s];
+            b.0 += w;
+            b.1 += f64::from(w) * v;
+            b.2 += f64::from(w) * y;
+            let i = gp.inputs().iter().position(|x| *x == sites[s]).unwrap();
+            if let Some(old) = before {
+                if gp.point_noise(i) > old {
+                    ups += 1;
+                } else {
+                    downs += 1;
+                }
+            }
+        }
+        assert!(ups > 20 && downs > 20, "{ups} {downs}");
+        let q = gp.len();
+        assert_eq!(q, sites.len());
+        let noise: Vec<f64> = gp
+            .inputs()
+            .iter()
+            .map(|x| {
+                let s = sites.iter().position(|z| z == x).unwrap();
+                let (c, sv, _) = book[s];
+                (sv / f64::from(c)) / f64::from(c.min(16))
+            })
+            .collect();
+        for (i, x) in gp.inputs().iter().enumerate() {
+            let s = sites.iter().position(|z| z == x).unwrap();
+            let (c, _, sy) = book[s];
+            assert!((gp.labels()[i] - sy / f64::from(c)).abs() < 1e-9);
+            assert!((gp.point_noise(i) - noise[i]).abs() < 1e-9 * noise[i]);
+        }
+        let l = gp.cholesky();
+        let mut k = nalgebra::DMatrix::<f64>::zeros(q, q);
+        for i in 0..q {
+            for j in 0..q {
+                k[(i, j)] = gp.kernel(&gp.inputs()[i], &gp.inputs()[j]);
+            }
+            k[(i, i)] += noise[i];
+        }
+        for i in 0..q {
+            for j in 0..q {
+                let mut s = 0.0;
+                for t in 0..q {
+                    s += l[(i, t)] * l[(j, t)];
+                }
+                assert!(
+                    (s - k[(i, j)]).abs() < 1e-9,
+                    "({i},{j}) {s} vs {}",
+                    k[(i, j)]
+                );
+            }
+        }
+        let chol = nalgebra::Cholesky::new(k).expect("spd");
+        let yv = nalgebra::DVector::from_column_slice(gp.labels());
+        for _ in 0..10 {
+            let xs = rand_input(&mut rng);
+            let ks = nalgebra::DVector::from_iterator(
+                q,
+                gp.inputs().iter().map(|xi| gp.kernel(xi, &xs)),
+            );
+            let mean = ks.dot(&chol.solve(&yv));
+            let var = 25.0 - ks.dot(&chol.solve(&ks));
+            let p = gp.posterior(&xs);
+            assert!((p.mean - mean).abs() < 1e-8 && (p.var - var).abs() < 1e-8);
+        }
+        // Non-positive or non-finite noise is refused and changes nothing.
+        assert_eq!(
+            gp.add_with_noise(sites[0], 1.0, 1, 0.0),
+            Err(GpError::NonFinite)
+        );
+        assert_eq!(
+            gp.add_with_noise(sites[0], 1.0, 1, f64::NAN),
+            Err(GpError::NonFinite)
+        );
+        assert_eq!(gp.len(), q);
     }
 
     #[test]

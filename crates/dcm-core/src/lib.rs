@@ -32,6 +32,7 @@ pub mod graph;
 pub mod kmath;
 pub mod link;
 pub mod local_hold;
+pub mod noise;
 pub mod policy;
 pub mod prior;
 pub mod qp;

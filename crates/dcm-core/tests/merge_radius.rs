@@ -64,6 +64,7 @@ fn creeping_pair_variance_is_bounded_by_its_nearest_point() {
             budget: 200,
             merge_radius,
             count_cap: 64,
+            ..Default::default()
         };
         let mut gp = OnlineGp::new(p, 1).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(7);

@@ -24,6 +24,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         budget: 1000,
         merge_radius: 0.05,
         count_cap: 4,
+        ..Default::default()
     };
     let dir = std::env::temp_dir().join(format!("dcm-replay-time-{}", std::process::id()));
     let (mut log, _) = SampleLog::open(&dir, &rule, false, |_| {})?;

@@ -120,11 +120,9 @@ impl Ingest {
         // The gates need the map's bounds (the world folder was checked by the site).
         let bounds = map_bounds(&dcm_world::OccupancyMap::load_dir(&cfg.world)?);
         let projection = DriveParams::default().projection;
-        let mut learner = Learner::new(sc.data, sc.gp)?.with_gate(RecordGate::new(
-            &cfg.plausibility,
-            Some(bounds),
-            projection,
-        ));
+        let mut learner = Learner::new(sc.data, sc.gp)?
+            .with_gate(RecordGate::new(&cfg.plausibility, Some(bounds), projection))
+            .with_replay_noise(cfg.robots.len());
         let gate = LiveGate::new(&cfg.plausibility, cfg.robots.len(), Some(bounds));
         let t0 = Instant::now();
         let (log, load) = SampleLog::open(&cfg.state_dir, &sc.data, opts.discard_state, |r| {
@@ -189,7 +187,8 @@ impl Ingest {
             publish_every: Duration::try_from_secs_f64(1.0 / cfg.ingest.publish_hz)
                 .unwrap_or(Duration::from_secs(3600)),
             paired: Vec::with_capacity(paired_cap),
-            merger: LinkMerger::new(cfg.robots.len(), sc.gp.merge_radius),
+            merger: LinkMerger::new(cfg.robots.len(), sc.gp.merge_radius)
+                .with_noise_estimate(sc.gp.noise_estimate),
             learn_budget: Duration::from_millis(cfg.ingest.learn_budget_ms),
             counters: LoopCounters::default(),
             last_rssi_seq: None,
@@ -366,8 +365,13 @@ impl Ingest {
         let t0 = Instant::now();
         let mut learned = 0u64;
         let errors_before = self.learner.gp_errors();
+        let fallback = self.learner.gp().params().noise_var;
         while let Some((rec, weight)) = self.merger.pop_weighted() {
-            match self.learner.learn_weighted(&rec, weight, &mut self.log) {
+            let read_var = self.merger.reading_noise(rec.tx, rec.rx, fallback);
+            match self
+                .learner
+                .learn_with_noise(&rec, weight, read_var, &mut self.log)
+            {
                 Verdict::Learned | Verdict::GpFailed => learned += 1,
                 Verdict::BelowPsi | Verdict::Rejected | Verdict::Implausible(_) => {}
             }

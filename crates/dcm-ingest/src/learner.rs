@@ -11,6 +11,7 @@
 use dcm_config::{GateCounts, Implausible};
 use dcm_core::data::{DataRule, DataRuleExt, IngestCounts};
 use dcm_core::gp::{GpError, GpParams, OnlineGp};
+use dcm_core::noise::{LinkNoise, NoiseEstimate};
 
 use crate::gate::RecordGate;
 use crate::pairing::PairedSample;
@@ -64,6 +65,10 @@ pub struct Learner {
     gated_replay: GateCounts,
     admitted: u64,
     deferred: u64,
+    /// Robots whose links [`Learner::replay`] estimates the noise of (0: none).
+    replay_robots: usize,
+    /// Per directed link, the noise estimate of the replayed records (`gp.noise_estimate`).
+    replay_noise: Vec<LinkNoise>,
 }
 
 impl Learner {
@@ -82,7 +87,18 @@ impl Learner {
             gated_replay: GateCounts::default(),
             admitted: 0,
             deferred: 0,
+            replay_robots: 0,
+            replay_noise: Vec::new(),
         })
+    }
+
+    /// Sizes the replay's per-link noise estimates for a team of `n_robots`
+    /// (`gp.noise_estimate`; allocates, call at start-up). Without it, or with the fixed
+    /// estimate, replayed records get `gp.noise_var`.
+    pub fn with_replay_noise(mut self, n_robots: usize) -> Self {
+        self.replay_robots = n_robots;
+        self.replay_noise = vec![LinkNoise::default(); n_robots * n_robots];
+        self
     }
 
     /// The same learner with a plausibility gate in front of the sink and the GP, live and
@@ -204,8 +220,21 @@ impl Learner {
         weight: u32,
         sink: &mut impl RecordSink,
     ) -> Verdict {
+        let noise = self.gp.params().noise_var;
+        self.learn_with_noise(rec, weight, noise, sink)
+    }
+
+    /// [`Learner::learn_weighted`] with the per-reading noise variance of the record's link
+    /// (dB^2; `crate::merge::LinkMerger::reading_noise`, `OnlineGp::add_with_noise`).
+    pub fn learn_with_noise(
+        &mut self,
+        rec: &LogRecord,
+        weight: u32,
+        read_var: f64,
+        sink: &mut impl RecordSink,
+    ) -> Verdict {
         sink.append(rec);
-        self.apply(rec, weight)
+        self.apply(rec, weight, read_var)
     }
 
     /// Persists an accepted record without offering it to the GP (shutdown: a restart
@@ -230,7 +259,30 @@ impl Learner {
             return Verdict::Implausible(why);
         }
         self.replayed += 1;
-        self.apply(rec, 1)
+        let read_var = self.replay_noise_of(rec);
+        self.apply(rec, 1, read_var)
+    }
+
+    /// The noise of a replayed record: its link's estimate from the records replayed so far
+    /// (the log keeps merged means; a mean of w readings scatters as their noise over w,
+    /// which is the noise the live model gave it), or `gp.noise_var`.
+    fn replay_noise_of(&mut self, rec: &LogRecord) -> f64 {
+        let params = *self.gp.params();
+        let fallback = params.noise_var;
+        if matches!(params.noise_estimate, NoiseEstimate::Fixed) {
+            return fallback;
+        }
+        let (tx, rx) = (usize::from(rec.tx), usize::from(rec.rx));
+        if tx >= self.replay_robots || rx >= self.replay_robots {
+            return fallback;
+        }
+        match self.replay_noise.get_mut(tx * self.replay_robots + rx) {
+            Some(link) => {
+                link.push(rec.rssi(), &params.noise_estimate);
+                link.variance(&params.noise_estimate, fallback)
+            }
+            None => fallback,
+        }
     }
 
     /// alpha = K^-1 y; call once per loop after the samples of the loop, not per sample.
@@ -238,15 +290,16 @@ impl Learner {
         self.gp.refresh();
     }
 
-    fn apply(&mut self, rec: &LogRecord, weight: u32) -> Verdict {
+    fn apply(&mut self, rec: &LogRecord, weight: u32, read_var: f64) -> Verdict {
         self.learned += 1;
         let before = self.counts;
-        match self.rule.offer_weighted(
+        match self.rule.offer_with_noise(
             &mut self.gp,
             rec.tx_vec(),
             rec.rx_vec(),
             rec.rssi(),
             weight,
+            read_var,
             &mut self.counts,
         ) {
             Ok(()) if self.counts.below_psi > before.below_psi => Verdict::BelowPsi,
@@ -310,6 +363,64 @@ mod tests {
         assert_eq!(l.gp().inputs()[1], [2.0, 0.0, 0.0, 1.0]);
         let c = l.counts();
         assert_eq!((c.below_psi, c.rejected, c.appended), (1, 2, 2));
+    }
+
+    /// A replay estimates each link's noise from its logged records as the live merger does
+    /// from its readings (an independent `LinkNoise` fed the same sequence gives every
+    /// record's noise; records at one input merge, so the point's per-reading noise is their
+    /// mean), and with the fixed estimate every record gets `gp.noise_var`.
+    #[test]
+    fn a_replay_re_estimates_each_links_noise_from_its_records() {
+        let rule = DataRule {
+            eps: -25.0,
+            psi: -30.0,
+            ..DataRule::default()
+        };
+        let est = NoiseEstimate::PerLink {
+            lag: 2,
+            window: 50,
+            min_diffs: 10,
+            confidence: 1.28,
+            min_var: 0.5,
+            max_var: 30.0,
+        };
+        let params = GpParams {
+            merge_radius: 0.01,
+            count_cap: 1000,
+            noise_estimate: est,
+            ..GpParams::default()
+        };
+        let mut l = Learner::new(rule, params).unwrap().with_replay_noise(2);
+        let mut fixed = Learner::new(
+            rule,
+            GpParams {
+                noise_estimate: NoiseEstimate::Fixed,
+                ..params
+            },
+        )
+        .unwrap()
+        .with_replay_noise(2);
+        let mut oracle = LinkNoise::default();
+        let mut sum = 0.0;
+        let k = 80;
+        for t in 0..k {
+            let r = -20.0 + if t % 3 == 0 { 1.5 } else { -0.5 };
+            let rec = rec(r, 0.0);
+            assert_eq!(l.replay(&rec), Verdict::Learned);
+            assert_eq!(fixed.replay(&rec), Verdict::Learned);
+            oracle.push(f64::from(r), &est);
+            sum += oracle.variance(&est, params.noise_var);
+        }
+        assert_eq!(l.gp().len(), 1);
+        let want = sum / f64::from(k);
+        assert!((l.gp().reading_noise()[0] - want).abs() < 1e-9 * want);
+        assert!(l.gp().reading_noise()[0] < 0.5 * params.noise_var);
+        assert_eq!(fixed.gp().reading_noise(), &[params.noise_var]);
+        // A record of a robot outside the team gets the fallback.
+        let mut far = rec(-20.0, 5.0);
+        far.tx = 9;
+        assert_eq!(l.replay(&far), Verdict::Learned);
+        assert_eq!(l.gp().reading_noise()[1], params.noise_var);
     }
 
     /// The merger's weighted samples of standing links teach the GP what their readings

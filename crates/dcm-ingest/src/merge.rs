@@ -37,6 +37,8 @@
 
 use std::collections::VecDeque;
 
+use dcm_core::noise::{LinkNoise, NoiseEstimate};
+
 use crate::samplelog::LogRecord;
 
 /// A record the merger can hold: one accepted reading of a directed link, or the mean of
@@ -256,6 +258,10 @@ pub struct LinkMerger<R: MergeRecord = LogRecord> {
     queue: VecDeque<u32>,
     pending_readings: u64,
     counts: MergeCounts,
+    /// Each directed link's reading-noise estimate (`dcm_core::noise`), fed by every offered
+    /// reading in arrival order.
+    noise: Vec<LinkNoise>,
+    noise_estimate: NoiseEstimate,
 }
 
 impl<R: MergeRecord> LinkMerger<R> {
@@ -275,7 +281,28 @@ impl<R: MergeRecord> LinkMerger<R> {
             queue: VecDeque::with_capacity(links),
             pending_readings: 0,
             counts: MergeCounts::default(),
+            noise: vec![LinkNoise::default(); links],
+            noise_estimate: NoiseEstimate::Fixed,
         }
+    }
+
+    /// Estimates each link's reading noise from its offered readings (`gp.noise_estimate`).
+    pub fn with_noise_estimate(mut self, estimate: NoiseEstimate) -> Self {
+        self.noise_estimate = estimate;
+        self
+    }
+
+    /// The per-reading noise variance of link `tx -> rx` (dB^2) for the GP
+    /// (`dcm_core::gp::OnlineGp::add_with_noise`): its estimate, or `fallback` (the
+    /// configured `gp.noise_var`) when estimation is off or the link has too few readings.
+    pub fn reading_noise(&self, tx: u16, rx: u16, fallback: f64) -> f64 {
+        let (tx, rx) = (usize::from(tx), usize::from(rx));
+        if tx >= self.n || rx >= self.n {
+            return fallback;
+        }
+        self.noise
+            .get(tx * self.n + rx)
+            .map_or(fallback, |l| l.variance(&self.noise_estimate, fallback))
     }
 
     /// The counters.
@@ -308,6 +335,9 @@ impl<R: MergeRecord> LinkMerger<R> {
             return;
         };
         self.pending_readings += 1;
+        if let Some(noise) = self.noise.get_mut(k) {
+            noise.push(rec.rssi(), &self.noise_estimate);
+        }
         if link.ready.count == 0 {
             link.ready = Acc::start(rec);
             link.ready_single = Some(*rec);
@@ -385,6 +415,42 @@ mod tests {
             tx_pos: [x, 0.0],
             rx_pos: [0.0, 1.0],
         }
+    }
+
+    #[test]
+    fn each_link_gets_its_own_noise_estimate_and_others_the_fallback() {
+        let est = NoiseEstimate::PerLink {
+            lag: 2,
+            window: 400,
+            min_diffs: 10,
+            confidence: 0.0,
+            min_var: 0.1,
+            max_var: 100.0,
+        };
+        let mut m = LinkMerger::new(3, 0.05).with_noise_estimate(est);
+        let mut fixed = LinkMerger::new(3, 0.05);
+        // Link 0 -> 1 alternates -20 +- 1 in pairs (lag-2 differences are +-2: variance 2);
+        // link 2 -> 1 is constant.
+        for k in 0..402u64 {
+            let r = if (k / 2) % 2 == 0 { -19.0 } else { -21.0 };
+            for mm in [&mut m, &mut fixed] {
+                mm.offer(&rec(0, 1, k, r, 0.0));
+                mm.offer(&rec(2, 1, k, -30.0, 0.0));
+            }
+        }
+        let v01 = m.reading_noise(0, 1, 6.0);
+        let df = (2.0 / 3.0) * 400.0;
+        let plain = v01 * dcm_core::noise::chi2_lower_quantile(df, 0.0) / df;
+        assert!((plain - 2.0).abs() < 0.05, "{v01} {plain}");
+        assert_eq!(m.reading_noise(2, 1, 6.0), 0.1);
+        assert_eq!(m.reading_noise(1, 0, 6.0), 6.0);
+        assert_eq!(m.reading_noise(7, 0, 6.0), 6.0);
+        assert_eq!(fixed.reading_noise(0, 1, 6.0), 6.0);
+        // Every reading is still accounted for.
+        assert_eq!(
+            m.counts().accounted(m.pending_readings()),
+            m.counts().offered
+        );
     }
 
     #[test]

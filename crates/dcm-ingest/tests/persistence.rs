@@ -28,6 +28,7 @@ fn params() -> GpParams {
         budget: 40,
         merge_radius: 0.1,
         count_cap: 4,
+        ..Default::default()
     }
 }
 

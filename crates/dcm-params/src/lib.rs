@@ -29,7 +29,9 @@ pub mod scenario;
 pub use control::{ControlParams, QpParams, QpSolver};
 pub use error::{FileError, parse_toml, read_file};
 pub use method::{MccstParams, Method, MethodSpec, Planner, TaskParams};
-pub use model::{BarrierForm, DataRule, GpParams, LocalParams, MAX_LOCAL, PriorMean};
+pub use model::{
+    BarrierForm, DataRule, GpParams, LocalParams, MAX_LOCAL, NoiseEstimate, PriorMean,
+};
 pub use scenario::{MAX_ROBOTS, ObstacleParams, RobotSpec, Scenario, ScenarioError, TruthKind};
 
 /// A planar position or velocity in metres (per second), world frame.

@@ -22,6 +22,35 @@ pub struct GpParams {
     pub merge_radius: f64,
     /// A merged point's noise variance is `noise_var / min(count, count_cap)`.
     pub count_cap: u32,
+    /// How one reading's noise variance is known: the fixed `noise_var`, or estimated per
+    /// link from its readings (`dcm_core::noise`).
+    pub noise_estimate: NoiseEstimate,
+}
+
+/// How the noise variance of one reading is known (`gp.noise_estimate`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum NoiseEstimate {
+    /// `gp.noise_var` for every reading.
+    #[default]
+    Fixed,
+    /// Each directed link's own, from lagged differences of its readings, raised to an upper
+    /// confidence bound and clamped (`dcm_core::noise`).
+    PerLink {
+        /// Lag L of the differences r_t - r_{t-L} (1..=8 readings).
+        lag: usize,
+        /// Differences averaged (an exponential average once this many are in).
+        window: usize,
+        /// Differences a link needs before its estimate replaces `gp.noise_var`.
+        min_diffs: usize,
+        /// Standard deviations of the chi-square lower quantile the estimate is raised by
+        /// (0: the plain estimate).
+        confidence: f64,
+        /// Lower clamp (dB^2).
+        min_var: f64,
+        /// Upper clamp (dB^2).
+        max_var: f64,
+    },
 }
 
 impl Default for GpParams {
@@ -33,6 +62,7 @@ impl Default for GpParams {
             budget: 1000,
             merge_radius: 0.05,
             count_cap: 4,
+            noise_estimate: NoiseEstimate::Fixed,
         }
     }
 }

@@ -249,6 +249,40 @@ impl Scenario {
         if c.qp.max_iter == 0 {
             return bad("control.qp.max_iter", "must be >= 1".into());
         }
+        if let crate::model::NoiseEstimate::PerLink {
+            lag,
+            window,
+            min_diffs,
+            confidence,
+            min_var,
+            max_var,
+        } = self.gp.noise_estimate
+        {
+            let key = "gp.noise_estimate";
+            if !(1..=8).contains(&lag) {
+                return bad(key, format!("lag must be in 1..=8 readings, got {lag}"));
+            }
+            if !(2..=100_000).contains(&window) || !(2..=window).contains(&min_diffs) {
+                return bad(
+                    key,
+                    format!(
+                        "need 2 <= min_diffs <= window <= 100000, got min_diffs {min_diffs}, window {window}"
+                    ),
+                );
+            }
+            if !(confidence.is_finite() && (0.0..=5.0).contains(&confidence)) {
+                return bad(
+                    key,
+                    format!("confidence must be in [0, 5], got {confidence}"),
+                );
+            }
+            if !(pos(min_var) && max_var.is_finite() && max_var >= min_var) {
+                return bad(
+                    key,
+                    format!("need finite 0 < min_var <= max_var, got {min_var}, {max_var}"),
+                );
+            }
+        }
         if !(3..=MAX_POLYGON_SIDES).contains(&c.qp.polygon_sides) {
             return bad(
                 "control.qp.polygon_sides",
@@ -360,6 +394,40 @@ goal = [-4.0, 3.8]
         let bad = MINIMAL.replace("name = \"t\"", "name = \"t\"\nmethod = \"magic\"");
         let e = Scenario::parse("t.toml", &bad).unwrap_err().to_string();
         assert!(e.contains("magic") || e.contains("method"), "{e}");
+    }
+
+    #[test]
+    fn the_noise_estimate_parses_and_bad_values_name_the_key() {
+        let on = |body: &str| {
+            format!("{MINIMAL}\n[gp]\nnoise_estimate = {{ kind = \"per_link\", {body} }}\n")
+        };
+        let good = "lag = 2, window = 200, min_diffs = 10, confidence = 1.28, min_var = 2.0, max_var = 36.0";
+        let s = Scenario::parse("t.toml", &on(good)).unwrap();
+        assert!(s.validate_params().is_ok());
+        assert!(matches!(
+            s.gp.noise_estimate,
+            crate::model::NoiseEstimate::PerLink {
+                lag: 2,
+                window: 200,
+                ..
+            }
+        ));
+        for bad in [
+            good.replace("lag = 2", "lag = 0"),
+            good.replace("lag = 2", "lag = 9"),
+            good.replace("min_diffs = 10", "min_diffs = 300"),
+            good.replace("confidence = 1.28", "confidence = nan"),
+            good.replace("min_var = 2.0", "min_var = 0.0"),
+            good.replace("max_var = 36.0", "max_var = 1.0"),
+        ] {
+            let s = Scenario::parse("t.toml", &on(&bad)).unwrap();
+            let e = s.validate_params().unwrap_err().to_string();
+            assert!(e.contains("gp.noise_estimate"), "{bad}: {e}");
+        }
+        let e = Scenario::parse("t.toml", &on("lag = 2"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("window") || e.contains("missing"), "{e}");
     }
 
     #[test]

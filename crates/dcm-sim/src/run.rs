@@ -465,7 +465,8 @@ pub fn run_recorded(
     };
     // The ingest's reading-rate policy: accepted readings wait in per-link slots, and the
     // learner takes at most its rate of merged samples per simulated second.
-    let mut merger = LinkMerger::<SimReading>::new(n, scenario.gp.merge_radius);
+    let mut merger = LinkMerger::<SimReading>::new(n, scenario.gp.merge_radius)
+        .with_noise_estimate(scenario.gp.noise_estimate);
     let mut budget = LearnBudget::new(ingest.learn_rate, scenario.dt);
     let mut snapshot = PackedGpBuf::default();
     let mut snapshot_seq = 0u64;
@@ -528,12 +529,14 @@ pub fn run_recorded(
                     break;
                 };
                 let [a, b, c, d] = s.input;
-                scenario.data.offer_weighted(
+                let read_var = merger.reading_noise(s.tx, s.rx, scenario.gp.noise_var);
+                scenario.data.offer_with_noise(
                     &mut m.gp,
                     Vec2::new(a, b),
                     Vec2::new(c, d),
                     s.rssi,
                     weight,
+                    read_var,
                     &mut counts,
                 )?;
             }

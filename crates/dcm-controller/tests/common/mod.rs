@@ -28,6 +28,7 @@ pub fn gp_params() -> GpParams {
         budget: 300,
         merge_radius: 0.05,
         count_cap: 4,
+        ..Default::default()
     }
 }
 

@@ -281,10 +281,10 @@ impl OnlineGp {
         let old_noise = self.noise_for(self.read_var[i], c);
         self.count[i] = c.saturating_add(weight);
         let n = f64::from(self.count[i]);
-        let share = f64::from(weight) / n;
-        self.y[i] += (y - self.y[i]) * share;
+        // The same expression as the label's running mean (kept bit for bit).
+        self.y[i] += (y - self.y[i]) * f64::from(weight) / n;
         if read_var != self.read_var[i] {
-            self.read_var[i] += (read_var - self.read_var[i]) * share;
+            self.read_var[i] += (read_var - self.read_var[i]) * f64::from(weight) / n;
         }
         let new_noise = self.noise_for(self.read_var[i], self.count[i]);
         self.touched[i] = self.clock;

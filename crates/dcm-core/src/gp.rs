@@ -233,10 +233,8 @@ impl OnlineGp {
         weight: u32,
         read_var: f64,
     ) -> Result<Admission, GpError> {
-        if !y.is_finite() || x.iter().any(|v| !v.is_finite()) || !read_var.is_finite() {
-            return Err(GpError::NonFinite);
-        }
-        if read_var <= 0.0 {
+        let noise_ok = read_var.is_finite() && read_var > 0.0;
+        if !y.is_finite() || x.iter().any(|v| !v.is_finite()) || !noise_ok {
             return Err(GpError::NonFinite);
         }
         let weight = weight.max(1);
@@ -283,9 +281,8 @@ impl OnlineGp {
         let n = f64::from(self.count[i]);
         // The same expression as the label's running mean (kept bit for bit).
         self.y[i] += (y - self.y[i]) * f64::from(weight) / n;
-        if read_var != self.read_var[i] {
-            self.read_var[i] += (read_var - self.read_var[i]) * f64::from(weight) / n;
-        }
+        // Equal noise adds exactly 0: the fixed noise stays bit for bit.
+        self.read_var[i] += (read_var - self.read_var[i]) * f64::from(weight) / n;
         let new_noise = self.noise_for(self.read_var[i], self.count[i]);
         self.touched[i] = self.clock;
         self.alpha_dirty = true;
@@ -758,26 +755,14 @@ mod tests {
             assert!((gp.labels()[i] - sy / f64::from(c)).abs() < 1e-9);
             assert!((gp.point_noise(i) - noise[i]).abs() < 1e-9 * noise[i]);
         }
-        let l = gp.cholesky();
+        // point_noise equals the bookkeeping's noise (above), so this is L L^T against it.
+        assert_fresh_factor(&gp, "after 400 heteroscedastic offers");
         let mut k = nalgebra::DMatrix::<f64>::zeros(q, q);
         for i in 0..q {
             for j in 0..q {
                 k[(i, j)] = gp.kernel(&gp.inputs()[i], &gp.inputs()[j]);
             }
             k[(i, i)] += noise[i];
-        }
-        for i in 0..q {
-            for j in 0..q {
-                let mut s = 0.0;
-                for t in 0..q {
-                    s += l[(i, t)] * l[(j, t)];
-                }
-                assert!(
-                    (s - k[(i, j)]).abs() < 1e-9,
-                    "({i},{j}) {s} vs {}",
-                    k[(i, j)]
-                );
-            }
         }
         let chol = nalgebra::Cholesky::new(k).expect("spd");
         let yv = nalgebra::DVector::from_column_slice(gp.labels());

@@ -29,7 +29,7 @@ pub const MAX_LAG: usize = 8;
 /// The noise estimate of one directed link (see the module docs).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct LinkNoise {
-    /// The last `lag` readings, `ring[(head + k) % MAX_LAG]` oldest first.
+    /// The last `lag` readings, `ring[(head + k) % lag]` oldest first.
     ring: [f64; MAX_LAG],
     /// Readings held in `ring` (<= lag).
     held: usize,
@@ -94,6 +94,51 @@ impl LinkNoise {
     /// Differences seen so far.
     pub fn diffs(&self) -> u64 {
         self.diffs
+    }
+}
+
+/// One [`LinkNoise`] per directed link of a team (`tx * n + rx`), with the estimate they
+/// follow: what the ingest's merger keeps from the live readings and the learner from a
+/// replayed log. With [`NoiseEstimate::Fixed`] it holds nothing and answers the fallback.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinkNoiseTable {
+    n: usize,
+    links: Vec<LinkNoise>,
+    estimate: NoiseEstimate,
+}
+
+impl LinkNoiseTable {
+    /// The links of a team of `n_robots` (allocates `n_robots^2` estimates unless `estimate`
+    /// is fixed; call at start-up).
+    pub fn new(n_robots: usize, estimate: NoiseEstimate) -> Self {
+        let links = match estimate {
+            NoiseEstimate::Fixed => Vec::new(),
+            NoiseEstimate::PerLink { .. } => vec![LinkNoise::default(); n_robots * n_robots],
+        };
+        Self {
+            n: n_robots,
+            links,
+            estimate,
+        }
+    }
+
+    fn slot(&self, tx: usize, rx: usize) -> Option<usize> {
+        (tx < self.n && rx < self.n).then_some(tx * self.n + rx)
+    }
+
+    /// Adds one reading of link `tx -> rx` (ignored outside the team or when fixed).
+    pub fn push(&mut self, tx: usize, rx: usize, rssi: f64) {
+        if let Some(l) = self.slot(tx, rx).and_then(|k| self.links.get_mut(k)) {
+            l.push(rssi, &self.estimate);
+        }
+    }
+
+    /// Link `tx -> rx`'s per-reading noise variance ([`LinkNoise::variance`]), or `fallback`
+    /// outside the team or when fixed.
+    pub fn variance(&self, tx: usize, rx: usize, fallback: f64) -> f64 {
+        self.slot(tx, rx)
+            .and_then(|k| self.links.get(k))
+            .map_or(fallback, |l| l.variance(&self.estimate, fallback))
     }
 }
 

@@ -11,7 +11,7 @@
 use dcm_config::{GateCounts, Implausible};
 use dcm_core::data::{DataRule, DataRuleExt, IngestCounts};
 use dcm_core::gp::{GpError, GpParams, OnlineGp};
-use dcm_core::noise::{LinkNoise, NoiseEstimate};
+use dcm_core::noise::{LinkNoiseTable, NoiseEstimate};
 
 use crate::gate::RecordGate;
 use crate::pairing::PairedSample;
@@ -65,10 +65,8 @@ pub struct Learner {
     gated_replay: GateCounts,
     admitted: u64,
     deferred: u64,
-    /// Robots whose links [`Learner::replay`] estimates the noise of (0: none).
-    replay_robots: usize,
     /// Per directed link, the noise estimate of the replayed records (`gp.noise_estimate`).
-    replay_noise: Vec<LinkNoise>,
+    replay_noise: LinkNoiseTable,
 }
 
 impl Learner {
@@ -87,8 +85,7 @@ impl Learner {
             gated_replay: GateCounts::default(),
             admitted: 0,
             deferred: 0,
-            replay_robots: 0,
-            replay_noise: Vec::new(),
+            replay_noise: LinkNoiseTable::new(0, NoiseEstimate::Fixed),
         })
     }
 
@@ -96,8 +93,7 @@ impl Learner {
     /// (`gp.noise_estimate`; allocates, call at start-up). Without it, or with the fixed
     /// estimate, replayed records get `gp.noise_var`.
     pub fn with_replay_noise(mut self, n_robots: usize) -> Self {
-        self.replay_robots = n_robots;
-        self.replay_noise = vec![LinkNoise::default(); n_robots * n_robots];
+        self.replay_noise = LinkNoiseTable::new(n_robots, self.gp.params().noise_estimate);
         self
     }
 
@@ -267,22 +263,10 @@ impl Learner {
     /// (the log keeps merged means; a mean of w readings scatters as their noise over w,
     /// which is the noise the live model gave it), or `gp.noise_var`.
     fn replay_noise_of(&mut self, rec: &LogRecord) -> f64 {
-        let params = *self.gp.params();
-        let fallback = params.noise_var;
-        if matches!(params.noise_estimate, NoiseEstimate::Fixed) {
-            return fallback;
-        }
         let (tx, rx) = (usize::from(rec.tx), usize::from(rec.rx));
-        if tx >= self.replay_robots || rx >= self.replay_robots {
-            return fallback;
-        }
-        match self.replay_noise.get_mut(tx * self.replay_robots + rx) {
-            Some(link) => {
-                link.push(rec.rssi(), &params.noise_estimate);
-                link.variance(&params.noise_estimate, fallback)
-            }
-            None => fallback,
-        }
+        self.replay_noise.push(tx, rx, rec.rssi());
+        self.replay_noise
+            .variance(tx, rx, self.gp.params().noise_var)
     }
 
     /// alpha = K^-1 y; call once per loop after the samples of the loop, not per sample.
@@ -317,6 +301,7 @@ impl Learner {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use dcm_core::noise::LinkNoise;
 
     fn rec(rssi: f32, x: f64) -> LogRecord {
         LogRecord {

@@ -37,7 +37,7 @@
 
 use std::collections::VecDeque;
 
-use dcm_core::noise::{LinkNoise, NoiseEstimate};
+use dcm_core::noise::{LinkNoiseTable, NoiseEstimate};
 
 use crate::samplelog::LogRecord;
 
@@ -260,8 +260,7 @@ pub struct LinkMerger<R: MergeRecord = LogRecord> {
     counts: MergeCounts,
     /// Each directed link's reading-noise estimate (`dcm_core::noise`), fed by every offered
     /// reading in arrival order.
-    noise: Vec<LinkNoise>,
-    noise_estimate: NoiseEstimate,
+    noise: LinkNoiseTable,
 }
 
 impl<R: MergeRecord> LinkMerger<R> {
@@ -281,14 +280,13 @@ impl<R: MergeRecord> LinkMerger<R> {
             queue: VecDeque::with_capacity(links),
             pending_readings: 0,
             counts: MergeCounts::default(),
-            noise: vec![LinkNoise::default(); links],
-            noise_estimate: NoiseEstimate::Fixed,
+            noise: LinkNoiseTable::new(n_robots, NoiseEstimate::Fixed),
         }
     }
 
     /// Estimates each link's reading noise from its offered readings (`gp.noise_estimate`).
     pub fn with_noise_estimate(mut self, estimate: NoiseEstimate) -> Self {
-        self.noise_estimate = estimate;
+        self.noise = LinkNoiseTable::new(self.n, estimate);
         self
     }
 
@@ -296,13 +294,8 @@ impl<R: MergeRecord> LinkMerger<R> {
     /// (`dcm_core::gp::OnlineGp::add_with_noise`): its estimate, or `fallback` (the
     /// configured `gp.noise_var`) when estimation is off or the link has too few readings.
     pub fn reading_noise(&self, tx: u16, rx: u16, fallback: f64) -> f64 {
-        let (tx, rx) = (usize::from(tx), usize::from(rx));
-        if tx >= self.n || rx >= self.n {
-            return fallback;
-        }
         self.noise
-            .get(tx * self.n + rx)
-            .map_or(fallback, |l| l.variance(&self.noise_estimate, fallback))
+            .variance(usize::from(tx), usize::from(rx), fallback)
     }
 
     /// The counters.
@@ -335,9 +328,7 @@ impl<R: MergeRecord> LinkMerger<R> {
             return;
         };
         self.pending_readings += 1;
-        if let Some(noise) = self.noise.get_mut(k) {
-            noise.push(rec.rssi(), &self.noise_estimate);
-        }
+        self.noise.push(tx, rx, rec.rssi());
         if link.ready.count == 0 {
             link.ready = Acc::start(rec);
             link.ready_single = Some(*rec);

@@ -27,6 +27,8 @@ use faer::linalg::triangular_solve::{
 };
 use faer::{Mat, MatMut, Par};
 
+use crate::chol_update;
+
 pub use dcm_params::GpParams;
 
 /// A point of the GP's input space: (x_tx, y_tx, x_rx, y_rx) in metres.
@@ -102,6 +104,8 @@ pub struct OnlineGp {
     alpha_dirty: bool,
     /// Scratch column of length `budget`.
     col: Mat<f64>,
+    /// Scratch for the fused eviction's substitution, length `budget`.
+    sol: Vec<f64>,
     /// Scratch for batched queries, `budget x batch`.
     batch: Mat<f64>,
     inv_l2: f64,
@@ -127,6 +131,7 @@ impl OnlineGp {
             alpha: vec![0.0; q],
             alpha_dirty: false,
             col: Mat::zeros(q, 1),
+            sol: vec![0.0; q],
             batch: Mat::zeros(q, max_batch.max(1)),
             inv_l2: 1.0 / (params.length * params.length),
             sf2: params.sigma_f * params.sigma_f,
@@ -253,7 +258,7 @@ impl OnlineGp {
             self.merge(i, y, weight, read_var)?;
             return Ok(Admission::Merged(i));
         }
-        let evicted = if self.len() == self.params.budget {
+        if self.len() == self.params.budget {
             let oldest = self
                 .touched
                 .iter()
@@ -261,17 +266,11 @@ impl OnlineGp {
                 .min_by_key(|(_, t)| **t)
                 .map(|(i, _)| i)
                 .unwrap_or(0);
-            self.remove(oldest)?;
-            true
-        } else {
-            false
-        };
+            self.replace(oldest, x, y, weight, read_var)?;
+            return Ok(Admission::AppendedWithEviction);
+        }
         self.append(x, y, weight, read_var)?;
-        Ok(if evicted {
-            Admission::AppendedWithEviction
-        } else {
-            Admission::Appended
-        })
+        Ok(Admission::Appended)
     }
 
     fn merge(&mut self, i: usize, y: f64, weight: u32, read_var: f64) -> Result<(), GpError> {
@@ -334,13 +333,18 @@ impl OnlineGp {
             self.l[(o + q, o + i)] = self.col[(i, 0)];
         }
         self.l[(o + q, o + q)] = d.sqrt();
+        self.push_point(x, y, weight, read_var);
+        Ok(())
+    }
+
+    /// The bookkeeping of a point whose row has just been written at the end of the factor.
+    fn push_point(&mut self, x: GpInput, y: f64, weight: u32, read_var: f64) {
         self.x.push(x);
         self.y.push(y);
         self.count.push(weight);
         self.read_var.push(read_var);
         self.touched.push(self.clock);
         self.alpha_dirty = true;
-        Ok(())
     }
 
     /// Removes active point `k`: the trailing block gets the rank-one update
@@ -366,6 +370,98 @@ impl OnlineGp {
             )
             .map_err(|_| GpError::NotPositiveDefinite)?;
         }
+        self.close_gap(k);
+        Ok(())
+    }
+
+    /// Evicts active point `k` and appends `x` (as [`OnlineGp::remove`] then an append, the
+    /// same factor up to rounding) in one pass over the trailing block: each of its columns
+    /// gets the rank-one update and is used at once for the forward substitution of the new
+    /// point's kernel column (`crate::chol_update`), so the block is read and written once
+    /// instead of being updated and then read again (the eviction is memory-bound).
+    fn replace(
+        &mut self,
+        k: usize,
+        x: GpInput,
+        y: f64,
+        weight: u32,
+        read_var: f64,
+    ) -> Result<(), GpError> {
+        let q = self.len();
+        if k >= q {
+            return self.append(x, y, weight, read_var);
+        }
+        let noise = self.noise_for(read_var, weight);
+        let (o, sf2, inv_l2) = (self.off, self.sf2, self.inv_l2);
+        let Self {
+            l, col, sol, x: xs, ..
+        } = self;
+        let v = &mut sol[..q];
+        // The new point's kernel column against every active point (old logical order;
+        // entry k is the evicted point's and is never used).
+        for (vi, xi) in v.iter_mut().zip(xs.iter()) {
+            *vi = sf2 * (-0.5 * dist2(xi, &x) * inv_l2).exp();
+        }
+        // Leading columns (j < k) are not changed by the removal: plain substitution. Each
+        // column's step runs over every row below it, row k included (its entry is unused).
+        for j in 0..k {
+            let c = &l.col_as_slice(o + j)[o + j..o + q];
+            let vj = v[j] / c[0];
+            v[j] = vj;
+            chol_update::sub_scaled(&c[1..], vj, &mut v[j + 1..]);
+        }
+        // Trailing columns: L33' L33'^T = L33 L33^T + w w^T with w the removed column below
+        // row k (faer's rank-one update, column by column), each column then used for the
+        // substitution.
+        let m = q - k - 1;
+        let w = &mut col.col_as_slice_mut(0)[..m];
+        w.copy_from_slice(&l.col_as_slice(o + k)[o + k + 1..o + q]);
+        let mut alpha = 1.0;
+        for j in 0..m {
+            let t = k + 1 + j;
+            let c = &mut l.col_as_slice_mut(o + t)[o + t..o + q];
+            let Some((d, below)) = c.split_first_mut() else {
+                return Err(GpError::NotPositiveDefinite);
+            };
+            let piv =
+                chol_update::pivot(d, w[j], &mut alpha).ok_or(GpError::NotPositiveDefinite)?;
+            let vt = v[t] / *d;
+            v[t] = vt;
+            chol_update::update_and_sub(below, &mut w[j + 1..], &mut v[t + 1..], piv, vt);
+        }
+        let mut ss = 0.0;
+        for (i, vi) in v.iter().enumerate() {
+            if i != k {
+                ss += vi * vi;
+            }
+        }
+        let d = self.sf2 + noise - ss;
+        if d <= 1e-12 * self.sf2 || !d.is_finite() {
+            return Err(GpError::NotPositiveDefinite);
+        }
+        // The new row, without the evicted point's entry, is kept in `sol` while the factor
+        // closes the gap (which uses `col` as its scratch).
+        self.sol.copy_within(k + 1..q, k);
+        self.close_gap(k);
+        let q = q - 1;
+        if self.off + q >= self.l.nrows() {
+            self.move_to_origin();
+        }
+        let o = self.off;
+        for i in 0..q {
+            self.l[(o + q, o + i)] = self.sol[i];
+        }
+        self.l[(o + q, o + q)] = d.sqrt();
+        self.push_point(x, y, weight, read_var);
+        Ok(())
+    }
+
+    /// Closes the gap of active point `k` whose trailing block has been updated: moves the
+    /// shorter side of the factor by one and drops the point's bookkeeping.
+    fn close_gap(&mut self, k: usize) {
+        let q = self.len();
+        let o = self.off;
+        let m = q - k - 1;
         // Entries (i, j), i >= j, i != k, j != k: in physical indices p = o + i, those with
         // i, j < k form the leading block, i > k > j the off-diagonal block, i, j > k the
         // trailing block (just updated). Either the trailing block moves up-left by one and the
@@ -411,7 +507,6 @@ impl OnlineGp {
         self.read_var.remove(k);
         self.touched.remove(k);
         self.alpha_dirty = true;
-        Ok(())
     }
 
     /// Moves the logical factor to the buffer's origin (offset 0) so that appends find a
@@ -787,6 +882,64 @@ mod tests {
             Err(GpError::NonFinite)
         );
         assert_eq!(gp.len(), q);
+    }
+
+    /// The fused eviction (`replace`) at every position of the active set, through offset
+    /// advances and compactions: after each one the factor is a fresh factorisation of the
+    /// remaining points plus the new one, and equals (to rounding) the factor of a twin GP
+    /// that removes the same point and then appends (the separate update and solve).
+    #[test]
+    fn a_fused_eviction_anywhere_equals_removing_then_appending_and_a_fresh_factor() {
+        let params = GpParams {
+            budget: 24,
+            merge_radius: 0.0,
+            ..GpParams::default()
+        };
+        let mut gp = OnlineGp::new(params, 4).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        for _ in 0..params.budget {
+            let x = rand_input(&mut rng);
+            gp.add(x, rng.random_range(-3.0..3.0)).unwrap();
+        }
+        let mut positions = std::collections::BTreeSet::new();
+        for round in 0..300 {
+            // Touch random points (merges of the same input) so the least recently updated
+            // point, the one evicted, lies anywhere.
+            for _ in 0..rng.random_range(0..6) {
+                let i = rng.random_range(0..gp.len());
+                let x = gp.inputs()[i];
+                assert_eq!(gp.add(x, 1.0).unwrap(), Admission::Merged(i));
+            }
+            let k = (0..gp.len()).min_by_key(|&i| gp.touched[i]).unwrap();
+            positions.insert(k);
+            let mut twin = gp.clone();
+            let (x, y) = (rand_input(&mut rng), rng.random_range(-3.0..3.0));
+            assert_eq!(gp.add(x, y).unwrap(), Admission::AppendedWithEviction);
+            twin.clock += 1;
+            twin.remove(k).unwrap();
+            twin.append(x, y, 1, params.noise_var).unwrap();
+            assert_eq!(gp.inputs(), twin.inputs());
+            assert_eq!(gp.labels(), twin.labels());
+            let (a, b) = (gp.cholesky(), twin.cholesky());
+            for i in 0..gp.len() {
+                for j in 0..=i {
+                    let (u, v) = (a[(i, j)], b[(i, j)]);
+                    assert!(
+                        (u - v).abs() <= 1e-10 * (1.0 + v.abs()),
+                        "round {round} k {k} ({i},{j}) {u} vs {v}"
+                    );
+                }
+            }
+            if round % 25 == 0 {
+                assert_fresh_factor(&gp, "after a fused eviction");
+            }
+        }
+        assert_fresh_factor(&gp, "after 300 fused evictions");
+        assert!(
+            positions.len() > params.budget / 2,
+            "evicted at {positions:?}"
+        );
+        assert!(positions.contains(&0) && positions.iter().any(|&k| k > params.budget / 2));
     }
 
     #[test]

@@ -22,6 +22,7 @@
 #![warn(missing_docs)]
 
 pub mod cbf;
+mod chol_update;
 pub mod cut_backup;
 pub mod data;
 pub mod fit;

@@ -48,6 +48,9 @@ pub enum DenseError {
     },
 }
 
+/// The next [`DenseGp::generation`] (process-wide, from 1).
+static NEXT_GENERATION: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+
 /// A snapshot unpacked for blocked evaluation (see the module docs). All buffers are
 /// allocated by [`DenseGp::new`]; `load`, `exact` and `local` do not allocate.
 #[derive(Clone)]
@@ -105,7 +108,9 @@ impl DenseGp {
         self.u.nrows()
     }
 
-    /// Incremented by every successful [`DenseGp::load`].
+    /// The identity of the last successful [`DenseGp::load`]: a number no other load in
+    /// this process has had (0 before the first), so a cached result keyed by it cannot be
+    /// taken for another snapshot's, even one loaded into another `DenseGp`.
     pub fn generation(&self) -> u64 {
         self.generation
     }
@@ -131,7 +136,7 @@ impl DenseGp {
             });
         }
         self.q = q;
-        self.generation += 1;
+        self.generation = NEXT_GENERATION.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         self.sf2 = gp.sigma_f * gp.sigma_f;
         self.inv_l2 = 1.0 / (gp.length * gp.length);
         self.x.clear();
@@ -401,6 +406,181 @@ impl DenseGp {
             return unsafe { self.local_avx2::<true>(xs, idx, sf2, inv_l2) };
         }
         self.local_impl::<true>(xs, idx, sf2, inv_l2)
+    }
+
+    /// [`DenseGp::local`], bit for bit, reusing `f` when it holds the factor of these
+    /// ordered points on this snapshot for link `key`, else building it there first.
+    pub fn local_reusing(
+        &self,
+        xs: &GpInput,
+        idx: &[usize],
+        key: u32,
+        f: &mut LocalFactor,
+    ) -> Posterior {
+        let idx = &idx[..idx.len().min(MAX_LOCAL)];
+        if idx.is_empty() {
+            return self.local(xs, idx);
+        }
+        #[cfg(target_arch = "x86_64")]
+        if kmath::has_avx2() {
+            // SAFETY: the CPU has AVX2 (checked at run time just above).
+            return unsafe { self.local_reusing_avx2(xs, idx, key, f) };
+        }
+        self.local_reusing_impl(xs, idx, key, f)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn local_reusing_avx2(
+        &self,
+        xs: &GpInput,
+        idx: &[usize],
+        key: u32,
+        f: &mut LocalFactor,
+    ) -> Posterior {
+        self.local_reusing_impl(xs, idx, key, f)
+    }
+
+    /// The same operations in the same order as [`DenseGp::local_impl`] with `MEAN`, split
+    /// into the factor (built only when `f` does not hold it) and the query's part.
+    #[inline(always)]
+    fn local_reusing_impl(
+        &self,
+        xs: &GpInput,
+        idx: &[usize],
+        key: u32,
+        f: &mut LocalFactor,
+    ) -> Posterior {
+        let (sf2, inv_l2) = (self.sf2, self.inv_l2);
+        let m = idx.len();
+        if !f.holds(key, self.generation, idx) {
+            self.build_local_factor(idx, key, f);
+        }
+        const S: usize = MAX_LOCAL;
+        let mut e = [0.0f64; S];
+        for (ec, &i) in e.iter_mut().zip(idx) {
+            *ec = -0.5 * dist2(&self.x[i], xs) * inv_l2;
+        }
+        kmath::exp_in_place(&mut e[..m]);
+        let mut k = [0.0f64; S];
+        for c in 0..m {
+            k[c] = sf2 * e[c];
+        }
+        // Forward solve L v = k (column-oriented).
+        let mut v = k;
+        for t in 0..m {
+            let o = packed_col(t, m);
+            let d = f.l[o];
+            let col = &f.l[o + 1..o + m - t];
+            v[t] /= d;
+            let vt = v[t];
+            for (vr, l) in v[t + 1..m].iter_mut().zip(col) {
+                *vr -= l * vt;
+            }
+        }
+        let ss: f64 = v[..m].iter().map(|x| x * x).sum();
+        // Backward solve L^T beta = v.
+        let mut beta = v;
+        for r in (0..m).rev() {
+            let o = packed_col(r, m);
+            let col = &f.l[o + 1..o + m - r];
+            let mut sb = beta[r];
+            for (l, bt) in col.iter().zip(&beta[r + 1..m]) {
+                sb -= l * bt;
+            }
+            beta[r] = sb / f.l[o];
+        }
+        let mut p = Posterior {
+            var: (sf2 - ss).max(0.0),
+            ..Posterior::default()
+        };
+        for (r, &i) in idx.iter().enumerate() {
+            let xr = &self.x[i];
+            let wv = -2.0 * beta[r] * k[r] * inv_l2;
+            let wm = k[r] * f.w[r] * inv_l2;
+            p.mean += k[r] * f.w[r];
+            for d in 0..4 {
+                p.dmean[d] += wm * (xr[d] - xs[d]);
+                p.dvar[d] += wv * (xr[d] - xs[d]);
+            }
+        }
+        p
+    }
+
+    /// Builds `f` for these ordered points: K_SS + diag(noise), its Cholesky factor and
+    /// K_SS^{-1} y, by [`DenseGp::local_impl`]'s operations.
+    #[inline(always)]
+    fn build_local_factor(&self, idx: &[usize], key: u32, f: &mut LocalFactor) {
+        let (sf2, inv_l2) = (self.sf2, self.inv_l2);
+        let m = idx.len();
+        const S: usize = MAX_LOCAL;
+        let mut e = [0.0f64; S * (S - 1) / 2];
+        let mut t = 0;
+        for c in 0..m {
+            for r in c + 1..m {
+                e[t] = -0.5 * dist2(&self.x[idx[r]], &self.x[idx[c]]) * inv_l2;
+                t += 1;
+            }
+        }
+        kmath::exp_in_place(&mut e[..t]);
+        let a = &mut f.l;
+        let mut t = 0;
+        for c in 0..m {
+            let o = packed_col(c, m);
+            a[o] = sf2 + self.noise[idx[c]];
+            for r in c + 1..m {
+                a[o + r - c] = sf2 * e[t];
+                t += 1;
+            }
+        }
+        // Right-looking Cholesky in place (column axpys).
+        for j in 0..m {
+            let oj = packed_col(j, m);
+            let d = a[oj].max(1e-12).sqrt();
+            a[oj] = d;
+            for v in &mut a[oj + 1..oj + m - j] {
+                *v /= d;
+            }
+            for c in j + 1..m {
+                let oc = packed_col(c, m);
+                let (head, tail) = a.split_at_mut(oc);
+                let colj = &head[oj + c - j..oj + m - j];
+                let l = colj[0];
+                for (x, y) in tail[..m - c].iter_mut().zip(colj) {
+                    *x -= l * y;
+                }
+            }
+        }
+        // w = K_SS^{-1} y: forward, then backward.
+        let w = &mut f.w;
+        for (wc, &i) in w.iter_mut().zip(idx) {
+            *wc = self.y[i];
+        }
+        for t in 0..m {
+            let o = packed_col(t, m);
+            let d = a[o];
+            let col = &a[o + 1..o + m - t];
+            w[t] /= d;
+            let wt = w[t];
+            for (wr, l) in w[t + 1..m].iter_mut().zip(col) {
+                *wr -= l * wt;
+            }
+        }
+        for r in (0..m).rev() {
+            let o = packed_col(r, m);
+            let col = &a[o + 1..o + m - r];
+            let mut sw = w[r];
+            for (l, wt) in col.iter().zip(&w[r + 1..m]) {
+                sw -= l * wt;
+            }
+            w[r] = sw / a[o];
+        }
+        for (d, &i) in f.idx.iter_mut().zip(idx) {
+            *d = i as u32;
+        }
+        f.m = m as u8;
+        f.key = key;
+        f.generation = self.generation;
     }
 
     /// [`DenseGp::local_with`]'s variance and its gradient only (mean and dmean left 0).
@@ -772,6 +952,85 @@ impl Knn {
     }
 }
 
+/// Entries of a packed lower factor of a local GP ([`LocalFactor`]).
+const PACKED_LOCAL: usize = MAX_LOCAL * (MAX_LOCAL + 1) / 2;
+
+/// The part of a local GP ([`DenseGp::local`]) that depends only on its ordered point set:
+/// the Cholesky factor of `K_SS + diag(noise)` (packed by columns) and `K_SS^{-1} y`. A
+/// link ranked again on the same points of the same snapshot (its search returned the same
+/// points in the same order, which the hinted searches make common: a link moves ~1 cm
+/// between ticks) reuses them and pays only for `k(S, x*)` and two triangular solves
+/// instead of m(m-1)/2 more kernel values and an O(m^3) factorisation.
+#[derive(Clone)]
+pub struct LocalFactor {
+    /// The link key it was built for (`u32::MAX`: none).
+    key: u32,
+    /// [`DenseGp::generation`] of the snapshot it was built on.
+    generation: u64,
+    /// Its points, in order.
+    idx: [u32; MAX_LOCAL],
+    m: u8,
+    /// Lower factor, column c's rows c..m at `packed_col(c, m)`.
+    l: [f64; PACKED_LOCAL],
+    /// K_SS^{-1} y.
+    w: [f64; MAX_LOCAL],
+}
+
+impl Default for LocalFactor {
+    fn default() -> Self {
+        Self {
+            key: u32::MAX,
+            generation: 0,
+            idx: [0; MAX_LOCAL],
+            m: 0,
+            l: [0.0; PACKED_LOCAL],
+            w: [0.0; MAX_LOCAL],
+        }
+    }
+}
+
+impl LocalFactor {
+    /// True when it holds the factor of these ordered points on this snapshot for this key.
+    fn holds(&self, key: u32, generation: u64, idx: &[usize]) -> bool {
+        self.key == key
+            && self.generation == generation
+            && usize::from(self.m) == idx.len()
+            && self.idx.iter().zip(idx).all(|(&a, &b)| a as usize == b)
+    }
+}
+
+/// Offset of column `c` (rows c..m) in a packed lower factor of order m.
+#[inline(always)]
+fn packed_col(c: usize, m: usize) -> usize {
+    c * m - c * c.saturating_sub(1) / 2
+}
+
+/// Direct-mapped [`LocalFactor`]s by link key (slot = key mod slots; each entry keeps its key,
+/// so two keys sharing a slot only evict each other).
+#[derive(Clone, Default)]
+struct FactorCache {
+    slots: Vec<LocalFactor>,
+}
+
+impl FactorCache {
+    /// At most this many slots (4.6 kB each): every link of a team of up to 64 robots.
+    const MAX_SLOTS: usize = 4096;
+
+    fn new(links: usize) -> Self {
+        Self {
+            slots: vec![LocalFactor::default(); links.min(Self::MAX_SLOTS)],
+        }
+    }
+
+    fn slot(&mut self, key: u32) -> Option<&mut LocalFactor> {
+        let n = self.slots.len();
+        if n == 0 {
+            return None;
+        }
+        self.slots.get_mut(key as usize % n)
+    }
+}
+
 /// DCM's link model in the controller: rows from the conservative bound [`DenseGp::bound`]
 /// (or from [`DenseGp::exact`] when `local.row_points == 0`), edge ranking from
 /// [`DenseGp::local`].
@@ -793,6 +1052,8 @@ pub struct DenseGpLinkModel {
     rank_hints: HintTable,
     /// The same for the rows' searches.
     row_hints: HintTable,
+    /// The ranking's local factors by link key (reused while a link's points stay the same).
+    rank_factors: FactorCache,
 }
 
 /// The last nearest points of each link key (allocated by
@@ -846,6 +1107,7 @@ impl DenseGpLinkModel {
             post: vec![Posterior::default(); batch],
             rank_hints: HintTable::default(),
             row_hints: HintTable::default(),
+            rank_factors: FactorCache::default(),
         }
     }
 
@@ -854,6 +1116,7 @@ impl DenseGpLinkModel {
     pub fn with_links(mut self, links: usize) -> Self {
         self.rank_hints = HintTable::new(links);
         self.row_hints = HintTable::new(links);
+        self.rank_factors = FactorCache::new(links);
         self
     }
 
@@ -944,7 +1207,10 @@ impl LinkModel for DenseGpLinkModel {
                 &mut idx,
             );
             self.rank_hints.set(q.link, &idx[..len]);
-            let mut p = self.gp.local(&xs, &idx[..len]);
+            let mut p = match self.rank_factors.slot(q.link) {
+                Some(f) => self.gp.local_reusing(&xs, &idx[..len], q.link, f),
+                None => self.gp.local(&xs, &idx[..len]),
+            };
             add_fine_structure(&self.gp, &self.local, &xs, &mut p);
             *o = barrier_eval(&self.form, &self.prior, q, &p);
         }
@@ -1502,6 +1768,95 @@ mod tests {
         for (b, e) in bound.iter().zip(&exact) {
             assert!((b.h - e.h).abs() < 1e-8);
             assert!((b.grad_tx - e.grad_tx).norm() < 1e-8 && (b.grad_rx - e.grad_rx).norm() < 1e-8);
+        }
+    }
+
+    /// Reusing a local factor gives the fresh local GP's numbers bit for bit: for random
+    /// ordered sets of every size, queries near and far, the same set queried again (the
+    /// factor reused), a reordered set, another key in the same slot and a new snapshot
+    /// (each rebuilds); and the factor is reused exactly when it should be.
+    #[test]
+    fn a_reused_local_factor_gives_the_fresh_local_gp_bit_for_bit() {
+        let gp = filled(11, 300, 300);
+        let mut dense = dense_of(&gp, 300, 8);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut f = LocalFactor::default();
+        let same = |a: &Posterior, b: &Posterior| {
+            a.mean.to_bits() == b.mean.to_bits()
+                && a.var.to_bits() == b.var.to_bits()
+                && (0..4).all(|d| {
+                    a.dmean[d].to_bits() == b.dmean[d].to_bits()
+                        && a.dvar[d].to_bits() == b.dvar[d].to_bits()
+                })
+        };
+        for round in 0..200 {
+            let xs = random_input(&mut rng);
+            let m = 1 + round % MAX_LOCAL;
+            let mut idx = [0usize; MAX_LOCAL];
+            let len = dense.nearest(&xs, m, f64::INFINITY, &mut idx);
+            let set = &idx[..len];
+            let key = (round % 7) as u32;
+            let fresh = dense.local(&xs, set);
+            let built = f.holds(key, dense.generation(), set);
+            let got = dense.local_reusing(&xs, set, key, &mut f);
+            assert!(
+                same(&fresh, &got),
+                "round {round} (m {len}, reused {built})"
+            );
+            assert!(f.holds(key, dense.generation(), set));
+            // The same points for a query 1 cm away: the factor is reused.
+            let near = [xs[0] + 0.01, xs[1], xs[2] - 0.005, xs[3]];
+            let got = dense.local_reusing(&near, set, key, &mut f);
+            assert!(same(&dense.local(&near, set), &got), "round {round} reused");
+            // Reordered: rebuilt, and still the fresh numbers of that order.
+            if len > 1 {
+                let mut rev = set.to_vec();
+                rev.reverse();
+                assert!(!f.holds(key, dense.generation(), &rev));
+                let got = dense.local_reusing(&near, &rev, key, &mut f);
+                assert!(
+                    same(&dense.local(&near, &rev), &got),
+                    "round {round} reordered"
+                );
+            }
+            // Another key: rebuilt.
+            assert!(!f.holds(key + 1, dense.generation(), &idx[..len]));
+            if round % 50 == 49 {
+                // A new snapshot loaded into the same model (its generation moves on): the
+                // factor of the same ordered points is rebuilt, not reused.
+                let _ = dense.local_reusing(&xs, set, key, &mut f);
+                let mut other = filled(12 + round as u64, 300, 300);
+                let mut chol = vec![];
+                other.export_packed(&mut chol);
+                let alpha = other.alpha().to_vec();
+                let view = PackedGp {
+                    x: other.inputs(),
+                    alpha: &alpha,
+                    chol: &chol,
+                    sigma_f: other.params().sigma_f,
+                    length: other.params().length,
+                };
+                dense.load(&view).unwrap();
+                assert!(!f.holds(key, dense.generation(), set));
+                let got = dense.local_reusing(&xs, set, key, &mut f);
+                assert!(
+                    same(&dense.local(&xs, set), &got),
+                    "round {round} new snapshot"
+                );
+            }
+        }
+        // An empty factor matches no key of a loaded snapshot.
+        assert!(dense.generation() > 0);
+        assert!(!LocalFactor::default().holds(0, dense.generation(), &[]));
+    }
+
+    #[test]
+    fn packed_columns_follow_each_other() {
+        for m in 1..=MAX_LOCAL {
+            for c in 0..m {
+                assert_eq!(packed_col(c, m) + (m - c), packed_col(c + 1, m));
+            }
+            assert_eq!(packed_col(m, m), m * (m + 1) / 2);
         }
     }
 

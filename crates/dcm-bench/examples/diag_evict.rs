@@ -22,10 +22,13 @@ fn main() -> anyhow::Result<()> {
             rng.random_range(-5.0..0.0),
             rng.random_range(-1.0..4.5),
         ];
-        // The victim: least recently updated.
+        // The victim: least recently updated. With DCM_CLONE set, the GP is copied before
+        // each add (as `dcm-bench ingest` does for its own-time repeats).
+        let copy = std::env::var_os("DCM_CLONE").map(|_| gp.clone());
         let t0 = std::time::Instant::now();
         let adm = gp.add(x, rng.random_range(-5.0..5.0))?;
         let el = t0.elapsed().as_secs_f64() * 1e6;
+        drop(copy);
         if adm == Admission::AppendedWithEviction {
             t.push(el);
             idx.push(0);

@@ -119,6 +119,7 @@ pub fn run(
         let (mut ae, mut mg, mut rf) = (vec![], vec![], vec![]);
         let mut ae_own = vec![];
         let own = q <= 2000;
+        let mut spare = own.then(|| (gp.clone(), gp.clone()));
         let mut tries = 0usize;
         while ae.len() < budget.adds && tries < 200 * budget.adds {
             tries += 1;
@@ -131,17 +132,23 @@ pub fn run(
             if !(r.is_finite() && r >= rule.psi) {
                 continue;
             }
-            let before = own.then(|| gp.clone());
+            // The state before the add, for the own-time repeats: copied into storage
+            // allocated once (`OnlineGp::copy_from`: only the active factor moves, so the
+            // copy does not flush the caches the add works in, as a fresh clone of the whole
+            // buffer and scratch did).
+            if let Some((before, _)) = spare.as_mut() {
+                before.copy_from(&gp);
+            }
             let t = Instant::now();
             let adm = gp.add(link_input(a, b), r - rule.eps)?;
             let el = t.elapsed().as_secs_f64() * 1e6;
             match adm {
                 Admission::AppendedWithEviction => {
                     ae.push(el);
-                    if let Some(before) = &before {
+                    if let Some((before, again)) = spare.as_mut() {
                         let mut best = el;
                         for _ in 0..OWN_REPEATS {
-                            let mut again = before.clone();
+                            again.copy_from(before);
                             let t = Instant::now();
                             again.add(link_input(a, b), r - rule.eps)?;
                             best = best.min(t.elapsed().as_secs_f64() * 1e6);

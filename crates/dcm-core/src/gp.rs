@@ -138,6 +138,36 @@ impl OnlineGp {
         })
     }
 
+    /// Makes `self` a copy of `other` (the same model: inputs, labels, counts, noise, the
+    /// factor), reusing `self`'s storage when both have the same budget and batch size
+    /// (otherwise as `clone`). Of the factor only the active lower triangle is copied: the
+    /// rest of the buffer is never read, and its strict upper triangle is zero in both. For
+    /// repeating one operation from the same state (the ingest benchmark's own time) without
+    /// moving the whole buffer and scratch through the caches before it.
+    pub fn copy_from(&mut self, other: &OnlineGp) {
+        if self.l.nrows() != other.l.nrows() || self.batch.ncols() != other.batch.ncols() {
+            *self = other.clone();
+            return;
+        }
+        self.params = other.params;
+        self.x.clone_from(&other.x);
+        self.y.clone_from(&other.y);
+        self.count.clone_from(&other.count);
+        self.read_var.clone_from(&other.read_var);
+        self.touched.clone_from(&other.touched);
+        self.clock = other.clock;
+        self.alpha.clone_from(&other.alpha);
+        self.alpha_dirty = other.alpha_dirty;
+        self.inv_l2 = other.inv_l2;
+        self.sf2 = other.sf2;
+        let (o, q) = (other.off, other.len());
+        for j in o..o + q {
+            self.l.col_as_slice_mut(j)[j..o + q]
+                .copy_from_slice(&other.l.col_as_slice(j)[j..o + q]);
+        }
+        self.off = o;
+    }
+
     /// The hyperparameters.
     pub fn params(&self) -> &GpParams {
         &self.params
@@ -940,6 +970,44 @@ mod tests {
             "evicted at {positions:?}"
         );
         assert!(positions.contains(&0) && positions.iter().any(|&k| k > params.budget / 2));
+    }
+
+    /// A copy made into another GP's storage (another history, another offset) behaves as
+    /// the original: the same factor, and the same admissions, factor and posterior after
+    /// the same offers.
+    #[test]
+    fn a_copy_into_used_storage_behaves_as_the_original() {
+        let params = GpParams {
+            budget: 30,
+            merge_radius: 0.05,
+            ..GpParams::default()
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(41);
+        let mut a = OnlineGp::new(params, 4).unwrap();
+        let mut b = OnlineGp::new(params, 4).unwrap();
+        for _ in 0..80 {
+            a.add(rand_input(&mut rng), rng.random_range(-3.0..3.0))
+                .unwrap();
+        }
+        for _ in 0..57 {
+            b.add(rand_input(&mut rng), rng.random_range(-3.0..3.0))
+                .unwrap();
+        }
+        b.copy_from(&a);
+        assert_fresh_factor(&b, "after the copy");
+        for _ in 0..60 {
+            let x = rand_input(&mut rng);
+            let y = rng.random_range(-3.0..3.0);
+            assert_eq!(a.add(x, y).unwrap(), b.add(x, y).unwrap());
+            let (la, lb) = (a.cholesky(), b.cholesky());
+            for i in 0..a.len() {
+                for j in 0..a.len() {
+                    assert_eq!(la[(i, j)].to_bits(), lb[(i, j)].to_bits());
+                }
+            }
+        }
+        let xs = rand_input(&mut rng);
+        assert_eq!(a.posterior(&xs), b.posterior(&xs));
     }
 
     #[test]

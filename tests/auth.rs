@@ -294,6 +294,7 @@ fn forged_replayed_and_pushed_ahead_packets_are_refused_and_counted() {
                 right: FORGED_SPEED,
                 validity_ms: 250,
                 stop: false,
+                state_echo: None,
             });
             // Wrong key, the bridge's own session, plausible sequence numbers.
             let f = forged(
@@ -523,6 +524,7 @@ fn forger_helper() {
             right: FORGED_SPEED,
             validity_ms: 250,
             stop: false,
+            state_echo: None,
         });
         for (s, seq) in [
             (session, 7000 + k),

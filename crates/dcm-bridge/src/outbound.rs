@@ -62,6 +62,7 @@ impl Outbound {
             right,
             validity_ms,
             stop: false,
+            state_echo: None,
         });
         self.build(index, id, now_us, msg)
     }
@@ -140,7 +141,8 @@ mod tests {
                 left: 100,
                 right: -100,
                 validity_ms: 240,
-                stop: false
+                stop: false,
+                state_echo: None
             })
         );
         // The counter wraps and is shared by all kinds sent to robot 0.

@@ -312,6 +312,7 @@ mod tests {
                 right,
                 validity_ms: 0,
                 stop: false,
+                state_echo: None,
             }),
         );
         let mut buf = [0u8; MAX_PACKET];

@@ -269,6 +269,7 @@ fn bad_packets_are_dropped_and_counted_without_effect() {
             right: 500,
             validity_ms: 0,
             stop: false,
+            state_echo: None,
         }),
     );
     let mut bad_crc = good.clone();
@@ -281,6 +282,7 @@ fn bad_packets_are_dropped_and_counted_without_effect() {
             right: 500,
             validity_ms: 0,
             stop: false,
+            state_echo: None,
         }),
     );
     let telemetry = base.packet(1, 0, Message::Telemetry(Telemetry::default()));

@@ -29,6 +29,7 @@ fn command(seq: u32, left: i16, right: i16) -> Vec<u8> {
         right,
         validity_ms: 0,
         stop: false,
+        state_echo: None,
     });
     let n = encode(&Packet::new(header, msg), &mut buf).expect("encode");
     buf[..n].to_vec()

@@ -43,6 +43,7 @@ fn drive(left: i16, right: i16) -> Message {
         right,
         validity_ms: 0,
         stop: false,
+        state_echo: None,
     })
 }
 

@@ -38,6 +38,7 @@ fn command(seq: u32, left: i16, right: i16, validity_ms: u16) -> Vec<u8> {
             right,
             validity_ms,
             stop: false,
+            state_echo: None,
         }),
     )
 }
@@ -133,6 +134,7 @@ fn malformed_and_misaddressed_packets_are_counted_and_do_not_move_the_robot() {
             right: 500,
             validity_ms: 0,
             stop: false,
+            state_echo: None,
         }),
     );
     let broadcast_command = bytes(
@@ -144,6 +146,7 @@ fn malformed_and_misaddressed_packets_are_counted_and_do_not_move_the_robot() {
             right: 500,
             validity_ms: 0,
             stop: false,
+            state_echo: None,
         }),
     );
     let telemetry = bytes(ID, 13, 0, Message::Telemetry(Telemetry::default()));
@@ -242,6 +245,7 @@ fn brake_flag_stops() {
             right: 300,
             validity_ms: 0,
             stop: true,
+            state_echo: None,
         }),
     );
     assert_eq!(n.on_datagram(ms(1), &brake), Some(Kind::Command));

@@ -75,6 +75,7 @@ fn seeds(rng: &mut Rng) -> Vec<Packet> {
             right: -300,
             validity_ms: 250,
             stop: false,
+            state_echo: None,
         }),
     ));
     out.push(Packet::new(

@@ -346,6 +346,7 @@ mod tests {
                 right: -300,
                 validity_ms: 250,
                 stop: false,
+                state_echo: None,
             }),
         )
     }

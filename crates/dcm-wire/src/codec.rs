@@ -3,9 +3,9 @@
 use crate::bytes::{Reader, Writer};
 use crate::error::{DecodeError, EncodeError};
 use crate::layout::{
-    BATTERY_UNKNOWN, COMMAND_FLAG_STOP, COMMAND_LEN, CRC_LEN, HEADER_LEN, HEARTBEAT_LEN, MAGIC,
-    MAX_PACKET, MAX_PAYLOAD, MAX_PEERS, OVERHEAD, PEER_ENTRY_LEN, STOP_LEN, TELEMETRY_FIXED_LEN,
-    VERSION,
+    BATTERY_UNKNOWN, COMMAND_FLAG_ECHO, COMMAND_FLAG_STOP, COMMAND_LEN, CRC_LEN, HEADER_LEN,
+    HEARTBEAT_LEN, MAGIC, MAX_PACKET, MAX_PAYLOAD, MAX_PEERS, OVERHEAD, PEER_ENTRY_LEN, STOP_LEN,
+    TELEMETRY_FIXED_LEN, VERSION,
 };
 use crate::message::{
     Command, Header, Heartbeat, Kind, Message, NodeState, Packet, PeerRssi, Stop, StopReason,
@@ -82,8 +82,12 @@ pub(crate) fn write_payload(w: &mut Writer<'_>, message: &Message) -> Option<()>
             w.i16(c.left)?;
             w.i16(c.right)?;
             w.u16(c.validity_ms)?;
-            w.u8(if c.stop { COMMAND_FLAG_STOP } else { 0 })?;
-            w.u8(0)
+            let (echo_flag, echo) = match c.state_echo {
+                Some(e) => (COMMAND_FLAG_ECHO, e),
+                None => (0, 0),
+            };
+            w.u8(if c.stop { COMMAND_FLAG_STOP } else { 0 } | echo_flag)?;
+            w.u8(echo)
         }
         Message::Telemetry(t) => {
             w.f32(t.x_m)?;
@@ -198,11 +202,15 @@ pub(crate) fn decode_payload(kind: Kind, payload: &[u8]) -> Result<Message, Deco
             let right = r.i16().ok_or(bad_len)?;
             let validity_ms = r.u16().ok_or(bad_len)?;
             let flags = r.u8().ok_or(bad_len)?;
+            let echo = r.u8().ok_or(bad_len)?;
             Ok(Message::Command(Command {
                 left,
                 right,
                 validity_ms,
                 stop: flags & COMMAND_FLAG_STOP != 0,
+                // Without the echo-valid bit the byte is reserved (v2 before session 16):
+                // ignored whatever its value.
+                state_echo: (flags & COMMAND_FLAG_ECHO != 0).then_some(echo),
             }))
         }
         Kind::Telemetry => decode_telemetry(payload, bad_len).map(Message::Telemetry),

@@ -112,5 +112,16 @@ pub const STOP_LEN: usize = 2;
 /// Bit 0 of the Command flags byte: brake (stop the motors, ignore the speeds).
 pub const COMMAND_FLAG_STOP: u8 = 0x01;
 
+/// Bit 1 of the Command flags byte: **echo valid**, the Command's byte 7 holds the state echo
+/// (low 8 bits of the sequence number of the robot's Telemetry the command was computed from).
+/// Clear: no echo, byte 7 is 0.
+pub const COMMAND_FLAG_ECHO: u8 = 0x02;
+
+/// Offset of the Command flags byte in the Command payload.
+pub const COMMAND_FLAGS_OFFSET: usize = 6;
+
+/// Offset of the state-echo byte in the Command payload (reserved before session 16).
+pub const COMMAND_ECHO_OFFSET: usize = 7;
+
 /// Battery field value meaning "not measured".
 pub const BATTERY_UNKNOWN: u16 = 0xFFFF;

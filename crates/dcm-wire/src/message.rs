@@ -69,6 +69,12 @@ pub struct Command {
     pub validity_ms: u16,
     /// Brake: stop the motors; the speeds are ignored (senders should write 0).
     pub stop: bool,
+    /// State echo: the low 8 bits of the header sequence number of the newest Telemetry of
+    /// this robot whose pose the command was computed from (command flags bit 1 set, payload
+    /// byte 7), or `None` (bit 1 clear, byte 7 written 0) for a brake or a command computed
+    /// without a Telemetry of this robot. Informational: a robot may measure the age of the
+    /// state behind a command with it, and must not change what it does.
+    pub state_echo: Option<u8>,
 }
 
 /// One per-peer RSSI reading inside Telemetry.

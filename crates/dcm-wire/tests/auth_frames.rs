@@ -85,11 +85,11 @@ proptest! {
     fn commands_round_trip_and_any_flip_is_caught(
         left in any::<i16>(), right in any::<i16>(), validity in any::<u16>(),
         id in any::<u16>(), seq in any::<u32>(), ts in any::<u64>(), session in any::<u32>(),
-        flip in 0usize..(8 * (V2_OVERHEAD + 8)),
+        state_echo in any::<Option<u8>>(), flip in 0usize..(8 * (V2_OVERHEAD + 8)),
     ) {
         let p = Packet::new(
             Header { robot_id: id, flags: 0, seq, timestamp_us: ts },
-            Message::Command(Command { left, right, validity_ms: validity, stop: false }),
+            Message::Command(Command { left, right, validity_ms: validity, stop: false, state_echo }),
         );
         let mut buf = [0u8; MAX_PACKET];
         let n = encode_v2(&p, Direction::ToRobot, session, &key(), &mut buf).unwrap();

@@ -52,6 +52,7 @@ fn command_example_from_the_protocol_document() {
                 right: -300,
                 validity_ms: 250,
                 stop: false,
+                state_echo: None,
             }),
         ),
     );

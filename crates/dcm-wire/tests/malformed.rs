@@ -26,6 +26,7 @@ fn samples() -> Vec<Vec<u8>> {
             right: 300,
             validity_ms: 100,
             stop: false,
+            state_echo: None,
         }),
         Message::Telemetry(Telemetry {
             x_m: 1.5,
@@ -285,8 +286,9 @@ fn encode_into_every_too_small_buffer_fails_cleanly() {
 
 #[test]
 fn reserved_bits_and_bytes_are_ignored() {
-    // Command flags byte 0xFF: stop bit set, other bits ignored; reserved byte 0xAA ignored.
-    let raw = raw_packet(1, 1, 1, 1, 1, &[1, 0, 2, 0, 3, 0, 0xFF, 0xAA]);
+    // Command flags byte 0xFD: stop bit set, echo-valid bit (1) clear, bits 2-7 ignored; the
+    // echo byte 0xAA is then reserved and ignored.
+    let raw = raw_packet(1, 1, 1, 1, 1, &[1, 0, 2, 0, 3, 0, 0xFD, 0xAA]);
     let p = decode(&raw).expect("decodes");
     assert_eq!(
         p.message,
@@ -294,7 +296,88 @@ fn reserved_bits_and_bytes_are_ignored() {
             left: 1,
             right: 2,
             validity_ms: 3,
-            stop: true
+            stop: true,
+            state_echo: None
         })
     );
+    // Every bit set: the echo is valid and is byte 7; bits 2-7 still ignored.
+    let raw = raw_packet(1, 1, 1, 1, 1, &[1, 0, 2, 0, 3, 0, 0xFF, 0xAA]);
+    let Message::Command(c) = decode(&raw).expect("decodes").message else {
+        panic!("not a Command");
+    };
+    assert_eq!((c.stop, c.state_echo), (true, Some(0xAA)));
+}
+
+/// A Command from a sender predating the state echo (flags bit 1 never set) decodes to "no
+/// echo" whatever it left in byte 7, and an echo of 0 is a valid echo, distinct from none.
+#[test]
+fn state_echo_needs_its_flag_bit() {
+    for byte7 in [0u8, 1, 0x7F, 0xFF] {
+        let raw = raw_packet(
+            1,
+            1,
+            1,
+            1,
+            1,
+            &[0x2c, 0x01, 0xd4, 0xfe, 0xfa, 0x00, 0x00, byte7],
+        );
+        let Message::Command(c) = decode(&raw).expect("decodes").message else {
+            panic!("not a Command");
+        };
+        assert_eq!(
+            c,
+            Command {
+                left: 300,
+                right: -300,
+                validity_ms: 250,
+                stop: false,
+                state_echo: None
+            }
+        );
+    }
+    let raw = raw_packet(
+        1,
+        1,
+        1,
+        1,
+        1,
+        &[0x2c, 0x01, 0xd4, 0xfe, 0xfa, 0x00, 0x02, 0x00],
+    );
+    let Message::Command(c) = decode(&raw).expect("decodes").message else {
+        panic!("not a Command");
+    };
+    assert_eq!(c.state_echo, Some(0));
+}
+
+/// The encoder writes exactly the documented bytes: flags bit 1 and byte 7 for an echo, both
+/// zero without (hand-built payload bytes as the oracle).
+#[test]
+fn state_echo_bytes_on_the_wire() {
+    let mut buf = [0u8; MAX_PACKET];
+    for (stop, echo, flags, byte7) in [
+        (false, None, 0x00u8, 0x00u8),
+        (true, None, 0x01, 0x00),
+        (false, Some(0u8), 0x02, 0x00),
+        (false, Some(0xC3), 0x02, 0xC3),
+        (true, Some(9), 0x03, 0x09),
+    ] {
+        let p = Packet::new(
+            header(),
+            Message::Command(Command {
+                left: -2,
+                right: 513,
+                validity_ms: 0x1234,
+                stop,
+                state_echo: echo,
+            }),
+        );
+        let n = encode(&p, &mut buf).expect("encodes");
+        assert_eq!(n, HEADER_LEN + 8 + 4);
+        assert_eq!(
+            &buf[HEADER_LEN..HEADER_LEN + 8],
+            &[0xFE, 0xFF, 0x01, 0x02, 0x34, 0x12, flags, byte7],
+            "{stop} {echo:?}"
+        );
+        assert_eq!(decode(&buf[..n]).expect("decodes"), p);
+    }
 }

@@ -25,16 +25,22 @@ fn finite() -> impl Strategy<Value = f32> {
 }
 
 fn message() -> impl Strategy<Value = Message> {
-    let command = (any::<i16>(), any::<i16>(), any::<u16>(), any::<bool>()).prop_map(
-        |(left, right, validity_ms, stop)| {
+    let command = (
+        any::<i16>(),
+        any::<i16>(),
+        any::<u16>(),
+        any::<bool>(),
+        any::<Option<u8>>(),
+    )
+        .prop_map(|(left, right, validity_ms, stop, state_echo)| {
             Message::Command(Command {
                 left,
                 right,
                 validity_ms,
                 stop,
+                state_echo,
             })
-        },
-    );
+        });
     let peer =
         (any::<u16>(), any::<i16>(), any::<u16>()).prop_map(|(peer_id, rssi_ddbm, age_ms)| {
             PeerRssi {

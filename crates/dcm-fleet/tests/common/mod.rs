@@ -118,6 +118,7 @@ impl FakeBase {
                 right,
                 validity_ms: 0,
                 stop: false,
+                state_echo: None,
             }),
         );
         self.socket.send_to(&bytes, to).expect("send command");

@@ -44,6 +44,7 @@ pub fn vectors() -> Vec<Vector> {
                     right: -300,
                     validity_ms: 250,
                     stop: false,
+                    state_echo: None,
                 }),
             ),
             dir: Direction::ToRobot,
@@ -110,6 +111,26 @@ pub fn vectors() -> Vec<Vector> {
                 },
                 Message::Stop(Stop {
                     reason: StopReason::Safety,
+                }),
+            ),
+            dir: Direction::ToRobot,
+            session: 5,
+        },
+        Vector {
+            name: "command-echo",
+            packet: Packet::new(
+                Header {
+                    robot_id: 3,
+                    flags: 0,
+                    seq: 44,
+                    timestamp_us: 1_050_000,
+                },
+                Message::Command(Command {
+                    left: 300,
+                    right: 280,
+                    validity_ms: 100,
+                    stop: false,
+                    state_echo: Some(7),
                 }),
             ),
             dir: Direction::ToRobot,

@@ -109,6 +109,7 @@ fn publish(out: &mut Outbox<WheelCommands>, robot0: (i16, i16)) {
                 left,
                 right,
                 flags: 0,
+                state_seq: 0,
             })?;
         }
         Ok(())

@@ -410,7 +410,7 @@ pub fn run_cell(
         RobotState {
             id: 0,
             flags: robot_flags::ALIVE | robot_flags::ENABLED,
-            _reserved: 0,
+            telemetry_seq: 0,
             x: 0.0,
             y: 0.0,
             theta: 0.0,

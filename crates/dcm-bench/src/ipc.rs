@@ -1,7 +1,7 @@
 //! Benchmark 4: IPC between two processes — one hop and a state -> command round trip over
 //! iceoryx2 (the dcm-msgs ports: a `RobotStates` of 7200 bytes one way, a `WheelCommands` of
-//! 1064 bytes back), with a UDP-over-loopback round trip of the same payload sizes in the same
-//! run as the reference.
+//! 1576 bytes back, 1064 before session 16), with a UDP-over-loopback round trip of the same
+//! payload sizes in the same run as the reference.
 //!
 //! The peer is this program itself, started as a separate process with the hidden
 //! subcommand [`PEER_ARG`] (one peer per phase; phases alternate so that drift of the machine
@@ -400,6 +400,7 @@ pub fn peer_main(args: &[String]) -> Result<()> {
                     left: (seq >> 16) as u16 as i16,
                     right: seq as u16 as i16,
                     flags: 0,
+                    state_seq: 0,
                 })
             })?;
         }

@@ -58,6 +58,7 @@ fn main() -> Result<()> {
                         left: args.left,
                         right: args.right,
                         flags: 0,
+                        state_seq: 0,
                     })?;
                 }
                 Ok(())

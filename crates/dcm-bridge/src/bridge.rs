@@ -20,7 +20,7 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 use dcm_msgs::monotonic_ns;
-use dcm_wire::{MAX_PACKET, NodeState};
+use dcm_wire::{Command, MAX_PACKET, NodeState};
 use tracing::{debug, info, warn};
 
 use crate::batch::{RssiBatcher, fill_batch};
@@ -210,14 +210,18 @@ impl<P: PoseSource> Bridge<P> {
     /// One datagram from `src`, received at `rx_ns`.
     fn on_datagram(&mut self, bytes: &[u8], src: SocketAddr, rx_ns: u64) {
         match self.table.on_datagram(bytes, src, rx_ns) {
-            Ingress::Telemetry { index, telemetry } => {
+            Ingress::Telemetry {
+                index,
+                seq,
+                telemetry,
+            } => {
                 self.counters.telemetry += 1;
                 let Some(id) = self.table.robots().get(index).map(|r| r.id) else {
                     return;
                 };
                 let gate = &mut self.telemetry_gate;
                 // An implausible pose is counted and never replaces the last plausible one.
-                if let Err(why) = gate.update_pose(&mut self.poses, id, &telemetry, rx_ns) {
+                if let Err(why) = gate.update_pose(&mut self.poses, id, &telemetry, seq, rx_ns) {
                     let n = gate.pose_counts().get(id, why);
                     if worth_logging(n) {
                         warn!(
@@ -580,8 +584,20 @@ fn send_actions(
                 left,
                 right,
                 validity_ms,
+                state_echo,
             } => (
-                out.command(index, r.id, now_us, left, right, validity_ms),
+                out.command(
+                    index,
+                    r.id,
+                    now_us,
+                    Command {
+                        left,
+                        right,
+                        validity_ms,
+                        stop: false,
+                        state_echo,
+                    },
+                ),
                 NodeState::Active,
             ),
             RobotAction::Stop(cause) => (

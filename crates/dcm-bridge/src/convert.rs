@@ -24,7 +24,10 @@ pub fn wheel_velocity(left: i16, right: i16) -> (f64, f64) {
 /// * ALIVE when the newest Telemetry is younger than `stale_after_ns`;
 /// * STALE when there is no pose or the pose is at least `stale_after_ns` old (with
 ///   [`crate::TelemetryPose`] exactly when not ALIVE);
-/// * ENABLED for every robot of the site (no run-time disabling yet).
+/// * ENABLED for every robot of the site (no run-time disabling yet);
+/// * TELEMETRY_SEQ and `telemetry_seq` when the pose came from a Telemetry packet (its header
+///   sequence number, [`crate::Pose::telemetry_seq`]); a robot without a pose, or with a pose
+///   from another source, has neither (`telemetry_seq` 0).
 pub fn fill_states(
     table: &RobotTable,
     poses: &dyn PoseSource,
@@ -50,10 +53,14 @@ pub fn fill_states(
         };
         let (x, y, theta, stamp_ns) =
             pose.map_or((0.0, 0.0, 0.0, 0), |p| (p.x, p.y, p.theta, p.stamp_ns));
+        let telemetry_seq = pose.and_then(|p| p.telemetry_seq);
+        if telemetry_seq.is_some() {
+            flags |= robot_flags::TELEMETRY_SEQ;
+        }
         out.push(RobotState {
             id: r.id,
             flags,
-            _reserved: 0,
+            telemetry_seq: telemetry_seq.unwrap_or(0),
             x,
             y,
             theta,
@@ -195,12 +202,13 @@ mod tests {
             ..Telemetry::default()
         };
         let at = 5_000 * MS;
-        if let crate::robots::Ingress::Telemetry { telemetry, .. } = t.on_datagram(
-            &datagram(1, 1, t1),
+        if let crate::robots::Ingress::Telemetry { telemetry, seq, .. } = t.on_datagram(
+            &datagram(1, 0x1234_5607, t1),
             SocketAddr::from(([127, 0, 0, 1], 47802)),
             at,
         ) {
-            poses.update(1, &telemetry, at);
+            assert_eq!(seq, 0x1234_5607);
+            poses.update(1, &telemetry, seq, at);
         } else {
             panic!("not accepted");
         }
@@ -214,15 +222,20 @@ mod tests {
         assert_eq!(r1.stamp_ns, at);
         assert!((r1.v - 0.101715).abs() < 1e-12);
         assert!((r1.w - 0.067_81 / 0.1054).abs() < 1e-12);
-        assert_eq!(r1.flags, robot_flags::ALIVE | robot_flags::ENABLED);
-        // Never heard from: stale, zero pose, stamp 0.
+        assert_eq!(
+            r1.flags,
+            robot_flags::ALIVE | robot_flags::ENABLED | robot_flags::TELEMETRY_SEQ
+        );
+        assert_eq!(r1.telemetry_seq(), Some(0x1234_5607));
+        // Never heard from: stale, zero pose, stamp 0, no sequence number.
         assert_eq!(s[0].flags, robot_flags::STALE | robot_flags::ENABLED);
+        assert_eq!((s[0].telemetry_seq, s[0].telemetry_seq()), (0, None));
         assert_eq!((s[0].x, s[0].v, s[0].stamp_ns), (0.0, 0.0, 0));
         // Exactly stale_after_ms later: stale.
         fill_states(&t, &poses, at + 300 * MS, 300 * MS, &mut out).unwrap();
         assert_eq!(
             out.as_slice().unwrap()[1].flags,
-            robot_flags::STALE | robot_flags::ENABLED
+            robot_flags::STALE | robot_flags::ENABLED | robot_flags::TELEMETRY_SEQ
         );
     }
 

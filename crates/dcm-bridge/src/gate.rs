@@ -138,6 +138,9 @@ pub enum RobotAction {
         right: i16,
         /// Validity written into the packet (ms, at least 1).
         validity_ms: u16,
+        /// The Command's state echo: the low 8 bits of the command's
+        /// [`WheelCommand::state_seq`] when it has one ([`command_flags::STATE_ECHO`]).
+        state_echo: Option<u8>,
     },
     /// A Stop packet.
     Stop(StopCause),
@@ -197,6 +200,8 @@ impl GateDecision<'_> {
             left: cmd.left,
             right: cmd.right,
             validity_ms,
+            // The wire carries the low 8 bits (PROTOCOL.md section 2.3).
+            state_echo: cmd.state_seq().map(|s| (s & 0xFF) as u8),
         }
     }
 
@@ -295,13 +300,15 @@ impl TelemetryGate {
         self.poses.check(id, pose.stamp_ns, x, y, rx_time_ns)
     }
 
-    /// Hands robot `id`'s Telemetry, received at `rx_time_ns`, to `poses` if its pose passes
-    /// [`TelemetryGate::pose`]; an implausible pose is counted and `poses` is left as it was.
+    /// Hands robot `id`'s Telemetry (header sequence number `seq`), received at
+    /// `rx_time_ns`, to `poses` if its pose passes [`TelemetryGate::pose`]; an implausible
+    /// pose is counted and `poses` is left as it was.
     pub fn update_pose<P: PoseSource + ?Sized>(
         &mut self,
         poses: &mut P,
         id: u16,
         telemetry: &Telemetry,
+        seq: u32,
         rx_time_ns: u64,
     ) -> Result<(), Implausible> {
         let pose = Pose {
@@ -309,9 +316,10 @@ impl TelemetryGate {
             y: f64::from(telemetry.y_m),
             theta: f64::from(telemetry.theta_rad),
             stamp_ns: rx_time_ns,
+            telemetry_seq: Some(seq),
         };
         self.pose(id, &pose, rx_time_ns)?;
-        poses.update(id, telemetry, rx_time_ns);
+        poses.update(id, telemetry, seq, rx_time_ns);
         Ok(())
     }
 
@@ -360,6 +368,7 @@ mod tests {
                 left,
                 right,
                 flags,
+                state_seq: 0,
             })
             .unwrap();
         }
@@ -396,7 +405,8 @@ mod tests {
             RobotAction::Drive {
                 left: 100,
                 right: -100,
-                validity_ms: 240
+                validity_ms: 240,
+                state_echo: None
             }
         );
         assert_eq!(
@@ -404,7 +414,8 @@ mod tests {
             RobotAction::Drive {
                 left: 5,
                 right: 6,
-                validity_ms: 240
+                validity_ms: 240,
+                state_echo: None
             }
         );
         // Robot 2 is not in the message.
@@ -419,7 +430,8 @@ mod tests {
             RobotAction::Drive {
                 left: 100,
                 right: -100,
-                validity_ms: 100
+                validity_ms: 100,
+                state_echo: None
             }
         );
     }
@@ -436,7 +448,8 @@ mod tests {
             RobotAction::Drive {
                 left: 100,
                 right: -100,
-                validity_ms: 1
+                validity_ms: 1,
+                state_echo: None
             }
         );
         // Exactly at the timeout: stale.
@@ -457,7 +470,8 @@ mod tests {
             RobotAction::Drive {
                 left: 5,
                 right: 6,
-                validity_ms: 1
+                validity_ms: 1,
+                state_echo: None
             }
         );
     }
@@ -568,6 +582,45 @@ mod tests {
         );
     }
 
+    /// The Command's echo is the low byte of the state's sequence number, only with the
+    /// STATE_ECHO flag; a stopped robot's echo goes nowhere (it gets a Stop packet).
+    #[test]
+    fn state_echo_is_the_low_byte_of_the_state_seq() {
+        let mut m = msg(
+            T0,
+            CommandMode::Normal,
+            &[
+                (0, 10, 20, command_flags::STATE_ECHO),
+                (
+                    1,
+                    10,
+                    20,
+                    command_flags::STATE_ECHO | command_flags::SATURATED,
+                ),
+                (2, 10, 20, 0),
+                (3, 0, 0, command_flags::STOP | command_flags::STATE_ECHO),
+            ],
+        );
+        for (c, seq) in m
+            .as_mut_slice()
+            .unwrap()
+            .iter_mut()
+            .zip([0x1234_56AB_u32, 0x100, 0xFF, 7])
+        {
+            c.state_seq = seq;
+        }
+        let d = gate().decide(T0, Some(&m));
+        let echo = |id| match d.action_for(id, T0) {
+            RobotAction::Drive { state_echo, .. } => Some(state_echo),
+            RobotAction::Stop(_) => None,
+        };
+        assert_eq!(echo(0), Some(Some(0xAB)));
+        assert_eq!(echo(1), Some(Some(0x00)));
+        // Without the flag the field is not an echo, whatever it holds.
+        assert_eq!(echo(2), Some(None));
+        assert_eq!(d.action_for(3, T0), RobotAction::Stop(StopCause::Flagged));
+    }
+
     #[test]
     fn zero_max_validity_means_until_the_deadline() {
         let m = normal(T0);
@@ -577,7 +630,8 @@ mod tests {
             RobotAction::Drive {
                 left: 100,
                 right: -100,
-                validity_ms: 200
+                validity_ms: 200,
+                state_echo: None
             }
         );
     }
@@ -610,16 +664,16 @@ mod tests {
             let mut gate = TelemetryGate::new(&PlausibilityConfig::default(), 3);
             let mut p = TelemetryPose::new();
             let t0 = 10_000 * MS;
-            assert_eq!(gate.update_pose(&mut p, 1, &tele(-2.0, 1.0), t0), Ok(()));
+            assert_eq!(gate.update_pose(&mut p, 1, &tele(-2.0, 1.0), 1, t0), Ok(()));
             // 50 ms later, 5 m away: 100 m/s.
             assert_eq!(
-                gate.update_pose(&mut p, 1, &tele(3.0, 1.0), t0 + 50 * MS),
+                gate.update_pose(&mut p, 1, &tele(3.0, 1.0), 2, t0 + 50 * MS),
                 Err(Implausible::Jump)
             );
             assert_eq!(p.pose(1).map(|q| q.x), Some(-2.0));
             // 50 ms later, 6 cm: fine.
             assert_eq!(
-                gate.update_pose(&mut p, 1, &tele(-2.0, 1.06), t0 + 100 * MS),
+                gate.update_pose(&mut p, 1, &tele(-2.0, 1.06), 3, t0 + 100 * MS),
                 Ok(())
             );
             assert_eq!(p.pose(1).map(|q| q.stamp_ns), Some(t0 + 100 * MS));
@@ -627,7 +681,7 @@ mod tests {
             let mut nan = tele(-2.0, 1.06);
             nan.theta_rad = f32::NAN;
             assert_eq!(
-                gate.update_pose(&mut p, 1, &nan, t0 + 150 * MS),
+                gate.update_pose(&mut p, 1, &nan, 4, t0 + 150 * MS),
                 Err(Implausible::NonFinite)
             );
             assert_eq!(p.pose(1).map(|q| q.stamp_ns), Some(t0 + 100 * MS));
@@ -682,10 +736,10 @@ mod tests {
                 let c = PlausibilityConfig::default();
                 let mut g = TelemetryGate::new(&c, 1);
                 let t0 = 100_000 * MS;
-                let p0 = Pose { x: -2.0, y: 1.0, theta: 0.0, stamp_ns: t0 };
+                let p0 = Pose { x: -2.0, y: 1.0, theta: 0.0, stamp_ns: t0, telemetry_seq: None };
                 prop_assert!(g.pose(0, &p0, t0).is_ok());
                 let t1 = t0 + dt_ms * MS;
-                let p1 = Pose { x: -2.0 + dx, y: 1.0 + dy, theta: 0.0, stamp_ns: t1 };
+                let p1 = Pose { x: -2.0 + dx, y: 1.0 + dy, theta: 0.0, stamp_ns: t1, telemetry_seq: None };
                 let d = dx.hypot(dy);
                 let allowed = c.max_jump_m(KheperaIv.max_wheel_speed_m_s(), dt_ms * MS);
                 prop_assert_eq!(g.pose(0, &p1, t1).is_ok(), d <= allowed);

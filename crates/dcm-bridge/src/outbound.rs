@@ -47,24 +47,15 @@ impl Outbound {
         self.tx.get(index).map(|t| t.peek().1)
     }
 
-    /// A Command for robot `id` (at `index`).
+    /// A Command `cmd` for robot `id` (at `index`).
     pub fn command(
         &mut self,
         index: usize,
         id: u16,
         now_us: u64,
-        left: i16,
-        right: i16,
-        validity_ms: u16,
+        cmd: Command,
     ) -> Result<&[u8], EncodeError> {
-        let msg = Message::Command(Command {
-            left,
-            right,
-            validity_ms,
-            stop: false,
-            state_echo: None,
-        });
-        self.build(index, id, now_us, msg)
+        self.build(index, id, now_us, Message::Command(cmd))
     }
 
     /// A Stop for robot `id` (at `index`).
@@ -131,7 +122,14 @@ mod tests {
     #[test]
     fn packets_decode_with_per_robot_sequences() {
         let mut o = Outbound::with_start(vec![u32::MAX, 10]);
-        let p = decode(o.command(0, 0, 5, 100, -100, 240).unwrap()).unwrap();
+        let cmd = |left, right, validity_ms, state_echo| Command {
+            left,
+            right,
+            validity_ms,
+            stop: false,
+            state_echo,
+        };
+        let p = decode(o.command(0, 0, 5, cmd(100, -100, 240, Some(0))).unwrap()).unwrap();
         assert_eq!(p.header.robot_id, 0);
         assert_eq!(p.header.seq, u32::MAX);
         assert_eq!(p.header.timestamp_us, 5);
@@ -142,7 +140,7 @@ mod tests {
                 right: -100,
                 validity_ms: 240,
                 stop: false,
-                state_echo: None
+                state_echo: Some(0)
             })
         );
         // The counter wraps and is shared by all kinds sent to robot 0.
@@ -172,9 +170,19 @@ mod tests {
     fn authenticated_packets_carry_the_session_and_each_robots_key() {
         let keys = [LinkKey::from_bytes(&[1; 32]), LinkKey::from_bytes(&[2; 32])];
         let mut o = Outbound::authenticated(keys.to_vec(), 44);
-        let b = o.command(1, 1, 5, 10, 10, 100).unwrap().to_vec();
+        let echo = Command {
+            left: 10,
+            right: 10,
+            validity_ms: 100,
+            stop: false,
+            state_echo: Some(0xAB),
+        };
+        let b = o.command(1, 1, 5, echo).unwrap().to_vec();
         let (p, dir, session) = dcm_wire::decode_v2(&b, &keys[1]).unwrap();
         assert_eq!((p.header.seq, dir, session), (0, Direction::ToRobot, 44));
+        assert_eq!(p.message, Message::Command(echo));
+        // Command flags (payload byte 6) bit 1 and the echo (byte 7) on the wire.
+        assert_eq!((b[26 + 6], b[26 + 7]), (0x02, 0xAB));
         assert_eq!(
             dcm_wire::decode_v2(&b, &keys[0]),
             Err(dcm_wire::DecodeError::BadTag)

@@ -24,12 +24,17 @@ pub struct Pose {
     pub theta: f64,
     /// When the pose was measured (`CLOCK_MONOTONIC` ns on the base station).
     pub stamp_ns: u64,
+    /// Header sequence number of the robot's Telemetry this pose was taken from; `None` for
+    /// a pose from another source (motion capture). Published as
+    /// `RobotState::telemetry_seq`, echoed back to the robot in its Commands.
+    pub telemetry_seq: Option<u32>,
 }
 
 /// A source of robot poses for the bridge's `RobotStates`.
 pub trait PoseSource {
-    /// A robot's accepted Telemetry, received at `rx_time_ns` (`CLOCK_MONOTONIC` ns).
-    fn update(&mut self, robot: u16, telemetry: &Telemetry, rx_time_ns: u64);
+    /// A robot's accepted Telemetry with header sequence number `seq`, received at
+    /// `rx_time_ns` (`CLOCK_MONOTONIC` ns).
+    fn update(&mut self, robot: u16, telemetry: &Telemetry, seq: u32, rx_time_ns: u64);
 
     /// The newest pose of `robot`, if there is one.
     fn pose(&self, robot: u16) -> Option<Pose>;
@@ -53,12 +58,13 @@ impl TelemetryPose {
 }
 
 impl PoseSource for TelemetryPose {
-    fn update(&mut self, robot: u16, telemetry: &Telemetry, rx_time_ns: u64) {
+    fn update(&mut self, robot: u16, telemetry: &Telemetry, seq: u32, rx_time_ns: u64) {
         let pose = Pose {
             x: f64::from(telemetry.x_m),
             y: f64::from(telemetry.y_m),
             theta: f64::from(telemetry.theta_rad),
             stamp_ns: rx_time_ns,
+            telemetry_seq: Some(seq),
         };
         // dcm-wire rejects non-finite floats; keep the check so a future decoder change can
         // never put NaN into the controller's input.
@@ -86,14 +92,15 @@ mod tests {
             theta_rad: 0.5,
             ..Telemetry::default()
         };
-        p.update(3, &t, 42);
+        p.update(3, &t, 7, 42);
         assert_eq!(
             p.pose(3),
             Some(Pose {
                 x: 1.5,
                 y: -0.25,
                 theta: 0.5,
-                stamp_ns: 42
+                stamp_ns: 42,
+                telemetry_seq: Some(7),
             })
         );
         assert_eq!(p.pose(2), None);
@@ -102,9 +109,15 @@ mod tests {
             x_m: f32::NAN,
             ..t.clone()
         };
-        p.update(3, &bad, 50);
-        assert_eq!(p.pose(3).map(|q| q.stamp_ns), Some(42));
-        p.update(3, &t, 60);
-        assert_eq!(p.pose(3).map(|q| q.stamp_ns), Some(60));
+        p.update(3, &bad, 8, 50);
+        assert_eq!(
+            p.pose(3).map(|q| (q.stamp_ns, q.telemetry_seq)),
+            Some((42, Some(7)))
+        );
+        p.update(3, &t, 9, 60);
+        assert_eq!(
+            p.pose(3).map(|q| (q.stamp_ns, q.telemetry_seq)),
+            Some((60, Some(9)))
+        );
     }
 }

@@ -126,6 +126,8 @@ pub enum Ingress {
     Telemetry {
         /// Index in [`RobotTable::robots`].
         index: usize,
+        /// Its header sequence number (echoed back in the robot's Commands).
+        seq: u32,
         /// The report.
         telemetry: Telemetry,
     },
@@ -362,7 +364,11 @@ fn accept(
             slot.right_speed = telemetry.right_speed;
             slot.battery_mv = telemetry.battery_mv;
             slot.telemetry += 1;
-            Ingress::Telemetry { index, telemetry }
+            Ingress::Telemetry {
+                index,
+                seq: header.seq,
+                telemetry,
+            }
         }
         Message::Heartbeat(heartbeat) => {
             slot.robot_state = Some(heartbeat.state);
@@ -444,7 +450,7 @@ mod tests {
         let mut t = RobotTable::new(&entries());
         let got = t.on_datagram(&bytes(1, 5, telemetry(0.5)), addr(1), 100);
         assert!(
-            matches!(&got, Ingress::Telemetry { index: 1, telemetry } if telemetry.x_m == 0.5),
+            matches!(&got, Ingress::Telemetry { index: 1, telemetry, .. } if telemetry.x_m == 0.5),
             "{got:?}"
         );
         let r = t.get(1).unwrap();

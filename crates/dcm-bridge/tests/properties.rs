@@ -80,7 +80,9 @@ proptest! {
                 _ => valid(*id, *seq, *peers),
             };
             match t.on_datagram(&bytes, src, (k as u64) * MS) {
-                Ingress::Telemetry { index, telemetry } => {
+                Ingress::Telemetry {
+                    index, telemetry, ..
+                } => {
                     accepted += 1;
                     prop_assert_eq!(t.robots()[index].addr, src);
                     prop_assert!(telemetry.x_m.is_finite());
@@ -111,7 +113,7 @@ proptest! {
         m.header = Header::new(1, stamp_ms * MS);
         m.valid_for_ms = own_ms;
         m.mode = mode;
-        m.push(WheelCommand { id: 0, left: 10, right: 20, flags: 0 }).expect("push");
+        m.push(WheelCommand { id: 0, left: 10, right: 20, flags: 0, state_seq: 0 }).expect("push");
         let now = now_ms * MS + now_sub_ms;
         let gate = CommandGate::new(timeout_ms, max_validity_ms);
         let d = gate.decide(now, Some(&m));
@@ -121,8 +123,9 @@ proptest! {
                 prop_assert_eq!(m.mode(), Ok(CommandMode::Normal));
                 prop_assert!(now < deadline);
                 match d.action_for(0, now) {
-                    RobotAction::Drive { left, right, validity_ms } => {
+                    RobotAction::Drive { left, right, validity_ms, state_echo } => {
                         prop_assert_eq!((left, right), (10, 20));
+                        prop_assert_eq!(state_echo, None);
                         prop_assert!(validity_ms >= 1);
                         if max_validity_ms > 0 {
                             prop_assert!(validity_ms <= max_validity_ms);

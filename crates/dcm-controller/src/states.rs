@@ -85,6 +85,16 @@ fn usable(
     now_ns: u64,
     max_age_ns: u64,
 ) -> Result<(u64, Pose, u64), StateFault> {
+    usable_state(states, id, now_ns, max_age_ns).map(|(stamp, pose, age, _)| (stamp, pose, age))
+}
+
+/// [`usable`] and the state's Telemetry sequence number ([`RobotState::telemetry_seq`]).
+fn usable_state(
+    states: &[RobotState],
+    id: u16,
+    now_ns: u64,
+    max_age_ns: u64,
+) -> Result<(u64, Pose, u64, Option<u32>), StateFault> {
     let r = find(states, id).ok_or(StateFault::Missing { id })?;
     if !r.has(robot_flags::ALIVE) {
         return Err(StateFault::NotAlive { id });
@@ -106,7 +116,7 @@ fn usable(
         pos: dcm_core::Vec2::new(r.x, r.y),
         theta: r.theta,
     };
-    Ok((r.stamp_ns, pose, age))
+    Ok((r.stamp_ns, pose, age, r.telemetry_seq()))
 }
 
 /// Writes the axle pose of every team robot (`ids` order) to `poses` and returns the age
@@ -134,7 +144,10 @@ pub type LastSeen = Option<(u64, Pose)>;
 
 /// [`gather`] with graceful degradation: a robot whose state cannot be used now but that was
 /// seen before is *absent* (`active[i] = false`): its pose is its last one and `age_ns[i]`
-/// how long ago that was. Updates `last` with every usable state. Returns the age of the
+/// how long ago that was. Updates `last` with every usable state. `seqs[i]` is the Telemetry
+/// sequence number of robot i's state used now ([`RobotState::telemetry_seq`]), `None` for an
+/// absent robot (its last pose is not a state of this tick) or a state without one; the
+/// controller echoes it in the robot's command. Returns the age of the
 /// oldest active robot's pose. Fails (the team stops) when there is no message at all, when
 /// a robot that was never seen is unusable, or when fewer than two robots (of a team of two
 /// or more) are left.
@@ -148,14 +161,19 @@ pub fn gather_team(
     poses: &mut [Pose],
     active: &mut [bool],
     age_ns: &mut [u64],
+    seqs: &mut [Option<u32>],
 ) -> Result<u64, StateFault> {
     let states = states.ok_or(StateFault::NoStates)?;
     let mut oldest = 0;
     let mut first_fault = None;
     let mut present = 0;
     for (k, &id) in ids.iter().enumerate() {
-        match usable(states, id, now_ns, max_age_ns) {
-            Ok((stamp, pose, age)) => {
+        let seq = seqs.get_mut(k);
+        match usable_state(states, id, now_ns, max_age_ns) {
+            Ok((stamp, pose, age, tel_seq)) => {
+                if let Some(s) = seq {
+                    *s = tel_seq;
+                }
                 poses[k] = pose;
                 active[k] = true;
                 age_ns[k] = age;
@@ -165,6 +183,9 @@ pub fn gather_team(
             }
             Err(fault) => match last[k] {
                 Some((stamp, p)) => {
+                    if let Some(s) = seq {
+                        *s = None;
+                    }
                     poses[k] = p;
                     active[k] = false;
                     age_ns[k] = dcm_msgs::age_ns(stamp, now_ns);
@@ -198,7 +219,7 @@ mod tests {
         RobotState {
             id,
             flags: robot_flags::ALIVE | robot_flags::ENABLED,
-            _reserved: 0,
+            telemetry_seq: 0,
             x: f64::from(id),
             y: 2.0,
             theta: 0.5,

@@ -254,6 +254,7 @@ pub fn stop_command(id: u16) -> WheelCommand {
         left: 0,
         right: 0,
         flags: command_flags::STOP,
+        state_seq: 0,
     }
 }
 
@@ -283,6 +284,9 @@ pub struct Tick {
     age_ns: Vec<u64>,
     /// How far (m) each absent robot may have moved since it was last seen.
     reach: Vec<f64>,
+    /// The Telemetry sequence number of each robot's state used this tick (None: absent, or
+    /// a state without one), echoed in its command.
+    state_seq: Vec<Option<u32>>,
     /// The current readings, `[tx * n + rx]` (NaN: none recent enough).
     current: Vec<f64>,
     counters: TickCounters,
@@ -316,6 +320,7 @@ impl Tick {
             active: vec![true; n],
             age_ns: vec![0; n],
             reach: vec![0.0; n],
+            state_seq: vec![None; n],
             current: vec![f64::NAN; n * n],
             counters: TickCounters::default(),
         }
@@ -426,6 +431,7 @@ impl Tick {
             &mut self.poses,
             &mut self.active,
             &mut self.age_ns,
+            &mut self.state_seq,
         ) {
             Ok(age) => age,
             Err(fault) => {
@@ -565,22 +571,31 @@ impl Tick {
         }
         out.mode = CommandMode::Normal;
         out.stop = None;
-        for ((c, (&id, p)), u) in out
+        for (((c, (&id, p)), u), &seq) in out
             .commands
             .iter_mut()
             .zip(self.ids.iter().zip(&self.poses))
             .zip(&out.u)
+            .zip(&self.state_seq)
         {
             let w = wheel_command(*u, p.theta, &self.drive);
             let sat = saturates(*u, p.theta, &self.drive);
             if sat {
                 self.counters.saturated += 1;
             }
+            let sat_flag = if sat { command_flags::SATURATED } else { 0 };
+            // The echo names the state this command was computed from: none for an absent
+            // robot (held at its last pose) or a state that carries no Telemetry sequence.
+            let (echo_flag, state_seq) = match seq {
+                Some(s) => (command_flags::STATE_ECHO, s),
+                None => (0, 0),
+            };
             *c = WheelCommand {
                 id,
                 left: w.left,
                 right: w.right,
-                flags: if sat { command_flags::SATURATED } else { 0 },
+                flags: sat_flag | echo_flag,
+                state_seq,
             };
         }
     }

@@ -79,7 +79,7 @@ fn publish_states(out: &mut Outbox<RobotStates>, starts: &[Vec2]) -> u64 {
             m.push(RobotState {
                 id: i as u16,
                 flags: robot_flags::ALIVE | robot_flags::ENABLED,
-                _reserved: 0,
+                telemetry_seq: 0,
                 x: pose.pos.x,
                 y: pose.pos.y,
                 theta: 0.0,

@@ -432,6 +432,69 @@ fn a_robot_seen_before_then_silent_is_absent_and_the_others_go_on() {
     assert_eq!(out.absent, 0);
 }
 
+/// Each command echoes the Telemetry sequence number of the state it was computed from
+/// (robot by robot, whatever the order of the states); a state without one, an absent robot
+/// and a stopped team echo nothing.
+#[test]
+fn commands_echo_the_state_they_were_computed_from() {
+    use dcm_msgs::robot_flags;
+    let s = setup(Method::Dcm);
+    let readings = table();
+    let mut tick = Tick::new(&s);
+    let mut out = TickOutput::new(&s.ids);
+    let run = |tick: &mut Tick, out: &mut TickOutput, st: &[RobotState]| {
+        let input = TickInput {
+            now_ns: NOW,
+            started: Instant::now(),
+            states: Some(st),
+            model: None,
+            readings: &readings,
+            goals: &s.goals,
+        };
+        tick.run(&input, out);
+    };
+    let seq_of = |id: u16| 0xABCD_0000_u32 + 0x101 * u32::from(id);
+    let mut st = states(NOW);
+    for r in &mut st {
+        r.flags |= robot_flags::TELEMETRY_SEQ;
+        r.telemetry_seq = seq_of(r.id);
+    }
+    // Robot 2's state has no sequence number (another pose source): no echo for it.
+    for r in st.iter_mut().filter(|r| r.id == 2) {
+        r.flags &= !robot_flags::TELEMETRY_SEQ;
+        r.telemetry_seq = 77;
+    }
+    run(&mut tick, &mut out, &st);
+    assert_eq!(out.mode, CommandMode::Normal, "{:?}", out.stop);
+    let echo = |out: &TickOutput, id: u16| {
+        out.commands
+            .iter()
+            .find(|c| c.id == id)
+            .map(|c| c.state_seq())
+    };
+    assert_eq!(echo(&out, 0), Some(Some(seq_of(0))));
+    assert_eq!(echo(&out, 1), Some(Some(seq_of(1))));
+    assert_eq!(echo(&out, 2), Some(None));
+    let c2 = out.commands.iter().find(|c| c.id == 2).unwrap();
+    assert_eq!((c2.flags & command_flags::STATE_ECHO, c2.state_seq), (0, 0));
+    // Robot 0 falls silent: absent, commanded to stand, no echo; the others still echo.
+    let mut dead = st.clone();
+    for r in dead.iter_mut().filter(|r| r.id == 0) {
+        r.flags &= !robot_flags::ALIVE;
+    }
+    run(&mut tick, &mut out, &dead);
+    assert_eq!(out.mode, CommandMode::Normal, "{:?}", out.stop);
+    assert_ne!(out.absent, 0);
+    assert_eq!(echo(&out, 0), Some(None));
+    assert_eq!(echo(&out, 1), Some(Some(seq_of(1))));
+    // A stop of the team: no command echoes anything.
+    let mut two = dead.clone();
+    two.retain(|r| r.id != 1);
+    run(&mut tick, &mut out, &two);
+    assert_eq!(out.mode, CommandMode::FallbackStop);
+    assert!(out.commands.iter().all(|c| c.state_seq().is_none()));
+}
+
 #[test]
 fn a_missed_deadline_stops_the_team() {
     let mut s = setup(Method::Dcm);

@@ -71,7 +71,7 @@ fn states_at(starts: &[Vec2], stamp: u64) -> Vec<RobotState> {
             RobotState {
                 id: i as u16,
                 flags: robot_flags::ALIVE,
-                _reserved: 0,
+                telemetry_seq: 0,
                 x: pose.pos.x,
                 y: pose.pos.y,
                 theta: pose.theta,

@@ -15,7 +15,7 @@ fn robot(id: u16, x: f64) -> RobotState {
     RobotState {
         id,
         flags: robot_flags::ALIVE | robot_flags::ENABLED,
-        _reserved: 0,
+        telemetry_seq: 0,
         x,
         y: -x,
         theta: 0.25,
@@ -93,6 +93,7 @@ fn publish_copy_replaces_the_header() {
         left: 0,
         right: 0,
         flags: command_flags::STOP,
+        state_seq: 0,
     })
     .unwrap();
     cmds.header.seq = 999; // overwritten by the outbox

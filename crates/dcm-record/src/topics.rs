@@ -301,10 +301,11 @@ impl From<&dcm_msgs::RobotState> for State {
 
 impl From<&State> for dcm_msgs::RobotState {
     fn from(r: &State) -> Self {
+        // The record keeps no Telemetry sequence number: a replayed state has none.
         Self {
             id: r.id,
-            flags: r.flags,
-            _reserved: 0,
+            flags: r.flags & !dcm_msgs::robot_flags::TELEMETRY_SEQ,
+            telemetry_seq: 0,
             x: r.x,
             y: r.y,
             theta: r.theta,

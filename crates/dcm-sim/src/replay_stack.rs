@@ -300,7 +300,10 @@ pub fn replay_stack(rec: &Recording, site: &Site) -> Result<StackReplayReport> {
                 .abs()
                 .max((i32::from(a.right) - b.right).abs());
             report.max_wheel_diff = report.max_wheel_diff.max(d);
-            same &= a.id == b.id && d == 0 && a.flags == b.flags;
+            // The recording keeps no Telemetry sequence numbers (`topics::State`), so the
+            // replayed states carry none and the commands' STATE_ECHO bit is not compared.
+            let echo = dcm_msgs::command_flags::STATE_ECHO;
+            same &= a.id == b.id && d == 0 && (a.flags & !echo) == (b.flags & !echo);
         }
         same &= out.tree.len() == tree.edges.len()
             && out

@@ -144,7 +144,7 @@ fn tick_and_simulator_step_give_identical_commands() {
             .map(|(i, p)| RobotState {
                 id: i as u16,
                 flags: robot_flags::ALIVE | robot_flags::ENABLED,
-                _reserved: 0,
+                telemetry_seq: 0,
                 x: p.pos.x,
                 y: p.pos.y,
                 theta: p.theta,

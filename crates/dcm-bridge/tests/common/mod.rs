@@ -306,6 +306,7 @@ pub fn publish(
                 left,
                 right,
                 flags: 0,
+                state_seq: 0,
             })?;
         }
         Ok(())

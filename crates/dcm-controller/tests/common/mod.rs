@@ -184,7 +184,7 @@ pub fn states(stamp_ns: u64) -> Vec<RobotState> {
             RobotState {
                 id,
                 flags: robot_flags::ALIVE | robot_flags::ENABLED,
-                _reserved: 0,
+                telemetry_seq: 0,
                 x: pose.pos.x,
                 y: pose.pos.y,
                 theta: pose.theta,

@@ -155,7 +155,7 @@ impl Bridge {
                         m.push(RobotState {
                             id: i as u16,
                             flags: robot_flags::ALIVE | robot_flags::ENABLED,
-                            _reserved: 0,
+                            telemetry_seq: 0,
                             x,
                             y,
                             theta,

@@ -13,6 +13,10 @@ pub mod command_flags {
     pub const STOP: u16 = 1 << 0;
     /// The controller clipped this command to the actuator limits.
     pub const SATURATED: u16 = 1 << 1;
+    /// [`super::WheelCommand::state_seq`] is valid: the command was computed from the robot's
+    /// state whose [`crate::RobotState::telemetry_seq`] it holds (the bridge echoes its low 8
+    /// bits in the Command packet, `docs/PROTOCOL.md` section 2.3).
+    pub const STATE_ECHO: u16 = 1 << 2;
 }
 
 /// What a [`WheelCommands`] message means as a whole.
@@ -43,7 +47,8 @@ impl TryFrom<u32> for CommandMode {
     }
 }
 
-/// One robot's wheel speeds in Khepera units (1 unit = [`super::WHEEL_UNIT_MM_S`] mm/s; 8 bytes).
+/// One robot's wheel speeds in Khepera units (1 unit = [`super::WHEEL_UNIT_MM_S`] mm/s; 12
+/// bytes).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[type_name("dcm::v1::WheelCommand")]
@@ -56,9 +61,18 @@ pub struct WheelCommand {
     pub right: i16,
     /// [`command_flags`] bits.
     pub flags: u16,
+    /// The [`crate::RobotState::telemetry_seq`] of the state this command was computed from,
+    /// valid when [`command_flags::STATE_ECHO`] is set (zero otherwise: a stop, or a robot
+    /// held at its last pose).
+    pub state_seq: u32,
 }
 
 impl WheelCommand {
+    /// [`WheelCommand::state_seq`] if [`command_flags::STATE_ECHO`] is set.
+    pub fn state_seq(&self) -> Option<u32> {
+        (self.flags & command_flags::STATE_ECHO != 0).then_some(self.state_seq)
+    }
+
     /// Converts a wheel speed in m/s to Khepera units ([`RobotModel::units_from_m_s`] of
     /// [`KheperaIv`]): rounded to the nearest unit, saturated to the `i16` range; NaN becomes 0.
     pub fn units_from_m_s(speed_m_s: f64) -> i16 {
@@ -77,7 +91,7 @@ impl WheelCommand {
     }
 }
 
-/// Wheel commands for all robots (1064 bytes). Service [`crate::services::COMMANDS`].
+/// Wheel commands for all robots (1576 bytes). Service [`crate::services::COMMANDS`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("dcm::v1::WheelCommands")]

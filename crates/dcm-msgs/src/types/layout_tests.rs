@@ -21,10 +21,11 @@ fn header_layout() {
 
 #[test]
 fn robot_states_layout() {
-    // RobotState: id u16 @0, flags u16 @2, _reserved u32 @4, then six 8-byte fields @8..56.
+    // RobotState: id u16 @0, flags u16 @2, telemetry_seq u32 @4, then six 8-byte fields
+    // @8..56.
     assert_eq!(offset_of!(RobotState, id), 0);
     assert_eq!(offset_of!(RobotState, flags), 2);
-    assert_eq!(offset_of!(RobotState, _reserved), 4);
+    assert_eq!(offset_of!(RobotState, telemetry_seq), 4);
     assert_eq!(offset_of!(RobotState, x), 8);
     assert_eq!(offset_of!(RobotState, y), 16);
     assert_eq!(offset_of!(RobotState, theta), 24);
@@ -66,24 +67,25 @@ fn rssi_layout() {
 
 #[test]
 fn wheel_commands_layout() {
-    // WheelCommand: four 2-byte fields = 8, align 2.
+    // WheelCommand: four 2-byte fields, then state_seq u32 @8 = 12, align 4.
     assert_eq!(offset_of!(WheelCommand, id), 0);
     assert_eq!(offset_of!(WheelCommand, left), 2);
     assert_eq!(offset_of!(WheelCommand, right), 4);
     assert_eq!(offset_of!(WheelCommand, flags), 6);
-    assert_eq!(size_of::<WheelCommand>(), 8);
-    assert_eq!(align_of::<WheelCommand>(), 2);
+    assert_eq!(offset_of!(WheelCommand, state_seq), 8);
+    assert_eq!(size_of::<WheelCommand>(), 12);
+    assert_eq!(align_of::<WheelCommand>(), 4);
 
     // WheelCommands: header 24, count @24, valid_for_ms @28, mode @32, _reserved @36,
-    // cmds @40: 128 x 8 = 1024 -> 1064 (a multiple of 8: no tail padding).
+    // cmds @40: 128 x 12 = 1536 -> 1576 (a multiple of 8: no tail padding).
     assert_eq!(offset_of!(WheelCommands, header), 0);
     assert_eq!(offset_of!(WheelCommands, count), 24);
     assert_eq!(offset_of!(WheelCommands, valid_for_ms), 28);
     assert_eq!(offset_of!(WheelCommands, mode), 32);
     assert_eq!(offset_of!(WheelCommands, _reserved), 36);
     assert_eq!(offset_of!(WheelCommands, cmds), 40);
-    assert_eq!(size_of::<WheelCommands>(), 40 + 128 * 8);
-    assert_eq!(size_of::<WheelCommands>(), 1064);
+    assert_eq!(size_of::<WheelCommands>(), 40 + 128 * 12);
+    assert_eq!(size_of::<WheelCommands>(), 1576);
     assert_eq!(align_of::<WheelCommands>(), 8);
 }
 
@@ -172,6 +174,7 @@ fn no_hidden_padding() {
     // Sum of the field sizes equals the struct size for every payload: no compiler padding.
     assert_eq!(size_of::<Header>(), 4 + 4 + 8 + 8);
     assert_eq!(size_of::<RobotState>(), 2 + 2 + 4 + 8 * 6);
+    assert_eq!(size_of::<WheelCommand>(), 2 * 4 + 4);
     assert_eq!(
         size_of::<RobotStates>(),
         24 + 4 + 4 + size_of::<[RobotState; 128]>()

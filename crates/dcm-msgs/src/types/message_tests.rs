@@ -17,7 +17,7 @@ fn robot(id: u16) -> RobotState {
     RobotState {
         id,
         flags: robot_flags::ALIVE,
-        _reserved: 0,
+        telemetry_seq: 0,
         x: 1.0,
         y: 2.0,
         theta: 0.5,
@@ -161,6 +161,7 @@ fn wheel_commands_mode_and_bounds() {
         left: 100,
         right: -100,
         flags: command_flags::SATURATED,
+        state_seq: 0,
     })
     .unwrap();
     assert_eq!(m.as_slice().unwrap()[0].right, -100);

@@ -13,6 +13,8 @@ pub mod robot_flags {
     pub const STALE: u16 = 1 << 1;
     /// The robot takes part in the run (robots can be enabled and disabled at run time).
     pub const ENABLED: u16 = 1 << 2;
+    /// [`super::RobotState::telemetry_seq`] is valid: the pose came from that Telemetry packet.
+    pub const TELEMETRY_SEQ: u16 = 1 << 3;
 }
 
 /// The pose and velocity of one robot (56 bytes).
@@ -24,8 +26,10 @@ pub struct RobotState {
     pub id: u16,
     /// [`robot_flags`] bits.
     pub flags: u16,
-    /// Padding, always zero.
-    pub _reserved: u32,
+    /// Header sequence number of the robot's Telemetry packet the pose came from, valid when
+    /// [`robot_flags::TELEMETRY_SEQ`] is set (zero otherwise, e.g. no pose yet or a pose from
+    /// another source). The controller echoes it in [`crate::WheelCommand::state_seq`].
+    pub telemetry_seq: u32,
     /// x of the axle centre in the world frame (m).
     pub x: f64,
     /// y of the axle centre in the world frame (m).
@@ -44,6 +48,12 @@ impl RobotState {
     /// True when every bit of `flag` is set.
     pub fn has(&self, flag: u16) -> bool {
         self.flags & flag == flag
+    }
+
+    /// [`RobotState::telemetry_seq`] if [`robot_flags::TELEMETRY_SEQ`] is set.
+    pub fn telemetry_seq(&self) -> Option<u32> {
+        self.has(robot_flags::TELEMETRY_SEQ)
+            .then_some(self.telemetry_seq)
     }
 }
 

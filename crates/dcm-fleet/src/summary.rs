@@ -58,7 +58,8 @@ impl fmt::Display for FleetSummary {
                 f,
                 " | robot {}: accepted={} rejected={} watchdog_stops={} lost={} commands={} \
                  stops={} telemetry={} heartbeats={} fault_drop_in={} fault_drop_out={} \
-                 send_errors={}",
+                 send_errors={} echoes={} echoes_unmatched={} state_age_mean_ms={:.1} \
+                 state_age_max_ms={:.1}",
                 r.id,
                 s.rx.accepted,
                 s.rx.rejected(),
@@ -70,7 +71,12 @@ impl fmt::Display for FleetSummary {
                 s.heartbeats_sent,
                 r.inbound.dropped,
                 r.outbound.dropped,
-                r.send_errors
+                r.send_errors,
+                s.echoes_matched,
+                s.echoes_unmatched,
+                s.state_age_mean_us()
+                    .map_or(f64::NAN, |us| us as f64 * 1e-3),
+                s.state_age_max_us as f64 * 1e-3
             )?;
         }
         Ok(())
@@ -109,6 +115,9 @@ mod tests {
         stats.rx.bad_crc = 2;
         stats.rx.old = 1;
         stats.watchdog_stops = 3;
+        stats.echoes_matched = 4;
+        stats.state_age_sum_us = 200_000;
+        stats.state_age_max_us = 75_500;
         let robot = |id| RobotSummary {
             id,
             addr: "127.0.0.1:5000".parse().unwrap(),
@@ -129,6 +138,12 @@ mod tests {
         };
         let line = s.to_string();
         assert!(!line.contains('\n'));
+        assert!(
+            line.contains(
+                "echoes=4 echoes_unmatched=0 state_age_mean_ms=50.0 state_age_max_ms=75.5"
+            ),
+            "{line}"
+        );
         assert!(line.starts_with("dcm-fleet summary: t=1.500s ticks=150"));
         assert!(
             line.contains("| robot 1: accepted=7 rejected=3 watchdog_stops=3"),

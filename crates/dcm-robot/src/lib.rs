@@ -24,7 +24,7 @@ mod watchdog;
 pub use backend::{BackendError, Odometry, RobotBackend, SharedBackend};
 #[cfg(feature = "libkhepera")]
 pub use khepera::KheperaBackend;
-pub use node::{NodeConfig, NodeStats, RobotNode};
+pub use node::{ECHO_HISTORY, NodeConfig, NodeStats, RobotNode};
 pub use odometry::EncoderOdometry;
 pub use runner::{RunConfig, RunError, run, run_node};
 pub use saturate::saturate;

@@ -182,6 +182,10 @@ fn serve<B: RobotBackend>(
         accepted = stats.rx.accepted,
         rejected = stats.rx.rejected(),
         watchdog_stops = stats.watchdog_stops,
+        echoes = stats.echoes_matched,
+        echoes_unmatched = stats.echoes_unmatched,
+        state_age_mean_us = stats.state_age_mean_us().unwrap_or(0),
+        state_age_max_us = stats.state_age_max_us,
         "motors stopped, exiting"
     );
     Ok(())

@@ -76,6 +76,70 @@ pub struct NodeStats {
     pub encode_errors: u64,
     /// Failed socket sends.
     pub send_errors: u64,
+    /// Applied Commands whose state echo matched one of this robot's recent Telemetry packets
+    /// (the last [`ECHO_HISTORY`]); each adds its state age to the sums below.
+    pub echoes_matched: u64,
+    /// Applied Commands with a state echo that matched none of them (too old, or not ours).
+    pub echoes_unmatched: u64,
+    /// Applied Commands without a state echo (an older base, or no state of this robot used).
+    pub echoes_absent: u64,
+    /// State age of the newest matched echo (us): receive time of the Command minus the send
+    /// time of the Telemetry it echoes, on this robot's clock.
+    pub state_age_last_us: u64,
+    /// Sum of the matched state ages (us); the mean is this over `echoes_matched`.
+    pub state_age_sum_us: u64,
+    /// Largest matched state age (us).
+    pub state_age_max_us: u64,
+}
+
+impl NodeStats {
+    /// Mean state age of the matched echoes (us), `None` before the first.
+    pub fn state_age_mean_us(&self) -> Option<u64> {
+        self.state_age_sum_us.checked_div(self.echoes_matched)
+    }
+}
+
+/// How many of its newest Telemetry packets (sequence number, send time) a node remembers to
+/// match Commands' state echoes against (PROTOCOL.md section 2.3): 1.6 s at 20 Hz. The echo
+/// is the sequence number's low 8 bits, and these packets span far fewer than 256 sequence
+/// numbers (Heartbeats share the counter at a quarter of the rate), so a match is unique.
+pub const ECHO_HISTORY: usize = 32;
+
+/// The send times of a node's newest Telemetry packets, by sequence number (a fixed ring).
+#[derive(Debug, Clone, Copy)]
+struct TelemetryHistory {
+    sent: [(u32, Duration); ECHO_HISTORY],
+    len: usize,
+    next: usize,
+}
+
+impl TelemetryHistory {
+    const fn new() -> Self {
+        Self {
+            sent: [(0, Duration::ZERO); ECHO_HISTORY],
+            len: 0,
+            next: 0,
+        }
+    }
+
+    fn record(&mut self, seq: u32, at: Duration) {
+        if let Some(slot) = self.sent.get_mut(self.next) {
+            *slot = (seq, at);
+        }
+        self.next = (self.next + 1) % ECHO_HISTORY;
+        self.len = (self.len + 1).min(ECHO_HISTORY);
+    }
+
+    /// Send time of the newest remembered Telemetry whose sequence number ends in `echo`.
+    fn find(&self, echo: u8) -> Option<Duration> {
+        (1..=self.len)
+            .filter_map(|back| {
+                self.sent
+                    .get((self.next + ECHO_HISTORY - back) % ECHO_HISTORY)
+            })
+            .find(|(seq, _)| (seq & 0xFF) as u8 == echo)
+            .map(|&(_, at)| at)
+    }
 }
 
 /// Sends one encoded datagram to the base station.
@@ -100,6 +164,8 @@ pub struct RobotNode<B> {
     /// A stop that failed and is retried at every tick, with the state to report once done.
     stop_pending: Option<NodeState>,
     peers: Vec<PeerRssi>,
+    /// The newest Telemetry packets sent, to match the Commands' state echoes.
+    history: TelemetryHistory,
     stats: NodeStats,
 }
 
@@ -152,6 +218,7 @@ impl<B: RobotBackend> RobotNode<B> {
             next_heartbeat: Duration::ZERO,
             stop_pending: None,
             peers: Vec::with_capacity(MAX_PEERS),
+            history: TelemetryHistory::new(),
             stats: NodeStats::default(),
         }
     }
@@ -359,6 +426,7 @@ impl<B: RobotBackend> RobotNode<B> {
                 self.stop_pending = None;
                 self.state = NodeState::Active;
                 self.stats.commands_applied += 1;
+                self.count_echo(now, cmd.state_echo);
             }
             Err(e) => {
                 self.backend_error("set_wheel_speeds", &e);
@@ -366,6 +434,26 @@ impl<B: RobotBackend> RobotNode<B> {
                 self.stop_motors(NodeState::Fault);
                 self.state = NodeState::Fault;
             }
+        }
+    }
+
+    /// Counts a Command's state echo and the age of the state behind it (metrics only: the
+    /// echo never changes what the robot does).
+    fn count_echo(&mut self, now: Duration, echo: Option<u8>) {
+        let Some(echo) = echo else {
+            self.stats.echoes_absent += 1;
+            return;
+        };
+        match self.history.find(echo) {
+            Some(sent) => {
+                let age = micros(now.saturating_sub(sent));
+                let s = &mut self.stats;
+                s.echoes_matched += 1;
+                s.state_age_last_us = age;
+                s.state_age_sum_us = s.state_age_sum_us.saturating_add(age);
+                s.state_age_max_us = s.state_age_max_us.max(age);
+            }
+            None => self.stats.echoes_unmatched += 1,
         }
     }
 
@@ -460,6 +548,7 @@ impl<B: RobotBackend> RobotNode<B> {
         let packet = Packet::new(self.next_header(now), Message::Telemetry(telemetry));
         if self.transmit(&packet, send) {
             self.stats.telemetry_sent += 1;
+            self.history.record(packet.header.seq, now);
         }
         // Keep the peer buffer for the next report (no allocation per Telemetry).
         if let Message::Telemetry(t) = packet.message {

@@ -155,6 +155,9 @@ impl Summary {
             commands = s.commands_applied.saturating_sub(self.last.commands_applied),
             telemetry = s.telemetry_sent.saturating_sub(self.last.telemetry_sent),
             backend_errors = s.backend_errors.saturating_sub(self.last.backend_errors),
+            echoes = s.echoes_matched.saturating_sub(self.last.echoes_matched),
+            state_age_last_us = s.state_age_last_us,
+            state_age_max_us = s.state_age_max_us,
             "summary"
         );
         if rx.rejected() > 0 {

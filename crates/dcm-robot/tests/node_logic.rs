@@ -516,3 +516,92 @@ proptest::proptest! {
         proptest::prop_assert_eq!(n.stats().rx.rejected(), 1);
     }
 }
+
+fn command_echo(seq: u32, left: i16, right: i16, state_echo: Option<u8>) -> Vec<u8> {
+    bytes(
+        ID,
+        seq,
+        0,
+        Message::Command(Command {
+            left,
+            right,
+            validity_ms: 0,
+            stop: false,
+            state_echo,
+        }),
+    )
+}
+
+/// The state age of a Command's echo is its receive time minus the send time of the robot's
+/// Telemetry whose sequence number ends in the echo (the oracle: the Telemetry packets the
+/// node actually sent, read back off the wire); the echo changes nothing the robot does.
+#[test]
+fn state_echo_is_matched_to_the_telemetry_it_names() {
+    let mut cfg = NodeConfig::new(ID);
+    // Sequence numbers cross 2^32 during the test: the match is on the low 8 bits.
+    cfg.initial_seq = 0xFFFF_FFFA;
+    let mut n = RobotNode::new(cfg, SimBackend::new(SimConfig::default()));
+    let mut sent = vec![];
+    for t in (0..=500).step_by(10) {
+        for p in tick(&mut n, ms(t)) {
+            if matches!(p.message, Message::Telemetry(_)) {
+                sent.push((p.header.seq, t));
+            }
+        }
+    }
+    assert_eq!(sent.len(), 11, "20 Hz for 0.5 s: {sent:?}");
+    assert!(sent.iter().any(|&(s, _)| s < 10) && sent.iter().any(|&(s, _)| s > 0xFFFF_FF00));
+    // Echo of the Telemetry sent at 450 ms, received at 530 ms: 80 ms old.
+    let (seq450, _) = sent.iter().copied().find(|&(_, t)| t == 450).unwrap();
+    n.on_datagram(
+        ms(530),
+        &command_echo(1, 100, 120, Some((seq450 & 0xFF) as u8)),
+    );
+    assert_eq!(n.backend().wheel_speeds(), (100, 120));
+    // Echo of the first Telemetry (0 ms), received at 540 ms.
+    let (seq0, t0) = sent[0];
+    assert_eq!(t0, 0);
+    n.on_datagram(
+        ms(540),
+        &command_echo(2, 100, 120, Some((seq0 & 0xFF) as u8)),
+    );
+    // No echo, and an echo of a sequence number never sent: counted, still applied.
+    n.on_datagram(ms(550), &command_echo(3, 90, 110, None));
+    assert_eq!(n.backend().wheel_speeds(), (90, 110));
+    let never = (sent.last().unwrap().0.wrapping_add(100) & 0xFF) as u8;
+    n.on_datagram(ms(560), &command_echo(4, 80, 100, Some(never)));
+    assert_eq!(n.backend().wheel_speeds(), (80, 100));
+    let s = n.stats();
+    assert_eq!(s.commands_applied, 4);
+    assert_eq!(
+        (s.echoes_matched, s.echoes_absent, s.echoes_unmatched),
+        (2, 1, 1)
+    );
+    assert_eq!(s.state_age_last_us, 540_000);
+    assert_eq!(s.state_age_max_us, 540_000);
+    assert_eq!(s.state_age_sum_us, 80_000 + 540_000);
+    assert_eq!(s.state_age_mean_us(), Some(310_000));
+}
+
+/// After more than [`dcm_robot::ECHO_HISTORY`] reports the oldest is forgotten: its echo
+/// is unmatched rather than mistaken for a newer one.
+#[test]
+fn an_echo_older_than_the_history_is_unmatched() {
+    let mut n = node();
+    let mut sent = vec![];
+    let reports = dcm_robot::ECHO_HISTORY as u64 + 2;
+    for t in (0..reports * 50).step_by(10) {
+        for p in tick(&mut n, ms(t)) {
+            if matches!(p.message, Message::Telemetry(_)) {
+                sent.push(p.header.seq);
+            }
+        }
+    }
+    assert_eq!(sent.len() as u64, reports);
+    n.on_datagram(ms(5000), &command_echo(1, 10, 10, Some(sent[0] as u8)));
+    n.on_datagram(ms(5001), &command_echo(2, 10, 10, Some(sent[2] as u8)));
+    assert_eq!(
+        (n.stats().echoes_unmatched, n.stats().echoes_matched),
+        (1, 1)
+    );
+}

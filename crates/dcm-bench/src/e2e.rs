@@ -3,23 +3,38 @@
 //! (`dcm-ingest`, `dcm-controller`, `dcm-bridge` on a private site) and this process playing
 //! the robots on their UDP sockets (the real wire protocol).
 //!
-//! How an answer is recognised: the robots' control points stand still (the reported axle
-//! pose turns about the control point, so the controller sees the same positions and the same
-//! model and computes the same velocity u; the GP gets no new inputs); each robot first faces
-//! the u the controller commands it (read back from its Commands), then one robot at a time
-//! turns its reported heading to +-0.7 rad about that direction. The same u maps to opposite
-//! turn rates for the two headings, so the sign of (right - left) in the Command packets
-//! flips: the first Command for that robot with the new sign answers the Telemetry that
-//! carried the new heading. A calibration holds each heading first and keeps only robots
-//! whose two signs differ.
+//! How an answer is recognised (session 16): every Command carries a **state echo**, the low
+//! 8 bits of the sequence number of the robot's Telemetry whose pose the command was computed
+//! from (docs/PROTOCOL.md section 2.3; the bridge puts the Telemetry's sequence number into
+//! `RobotState::telemetry_seq`, the controller copies the one it used into
+//! `WheelCommand::state_seq`, the bridge writes its low byte into the packet). Each robot here
+//! keeps the send times of its last [`HISTORY`] Telemetry packets; a Command whose echo names
+//! one of them for the first time is a sample. So every robot gives about one sample per
+//! Telemetry (20 Hz) whatever its command does, at any team size. Dropped and counted: an echo
+//! that names none of them (*unmatched*: older than the history, or never sent), one that
+//! names more than one (*ambiguous*: impossible while the history spans fewer than 256
+//! sequence numbers, checked anyway), a Command without an echo (*no echo*), and repeats (the
+//! bridge forwards the newest `WheelCommands` at its own rate, so one controller tick reaches
+//! a robot more than once; only the first Command with a given echo, or a newer one, counts).
 //!
-//! Latency = receive time of that Command on the robot socket - send time of the Telemetry,
-//! both on this process's CLOCK_MONOTONIC; two loopback UDP hops (~0.02-0.05 ms each, see the
-//! IPC benchmark) are included. The breakdown uses the IPC stamps of the same run (this
-//! process subscribes to `RobotStates` and `WheelCommands`): bridge in (until the bridge
-//! published a state with the new heading), controller (until the controller published the
-//! flipped command), bridge out (until the Command packet arrived).
+//! This replaces the heading-flip probe of sessions 13-15 (a robot at a time turned its
+//! reported heading and waited for the sign of its commanded turn to flip): at 50 and 100
+//! robots a robot's command changed by itself when its links were uncertified, so only part
+//! of the team was usable and flips were missed (README, Latency benchmarks, Session 14). The
+//! robots' control points still stand still, facing their task places (nothing here needs
+//! them to move; the model holds one point per directed link, Q = N (N - 1)).
+//!
+//! Latency = receive time of the Command on the robot socket - send time of the Telemetry it
+//! echoes, both on this process's CLOCK_MONOTONIC; two loopback UDP hops (~0.02-0.05 ms each,
+//! see the IPC benchmark) are included. The breakdown uses the IPC stamps of the same run
+//! (this process subscribes to `RobotStates` and `WheelCommands`, newest message only, polled
+//! every loop of ~0.1 ms): *bridge in* until the first `RobotStates` carrying that Telemetry's
+//! sequence number for the robot, *controller* until the first `WheelCommands` whose entry for
+//! the robot has it as `state_seq` (the wait for the controller's next tick + the step),
+//! *bridge out* until the Command packet arrived. A sample whose stamps are not in that order
+//! (a message missed between two polls) is left out of the breakdown only.
 
+use std::collections::VecDeque;
 use std::net::UdpSocket;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -31,33 +46,43 @@ use dcm_msgs::{RobotStates, WheelCommands, monotonic_ns};
 use dcm_wire::{Direction, Header, Message, Packet, PeerRssi, Security, Telemetry};
 use dcm_world::RssiField;
 use dcm_world::scenario::RobotSpec;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
 use crate::scene::Env;
 use crate::stack::{self, PrivateSite};
 use crate::stats::Summary;
 
-/// Heading offset of the two test headings (rad) about the commanded velocity's direction.
-pub const FLIP: f64 = 0.7;
+/// Telemetry packets (sequence number, send time) each robot remembers to match echoes
+/// against: 1.6 s at 20 Hz, far fewer than the 256 sequence numbers an echo tells apart.
+pub const HISTORY: usize = 32;
+
+/// Telemetry period of the simulated robots.
+const TELEMETRY_PERIOD: Duration = Duration::from_millis(50);
 
 /// One team size (times in ms).
 #[derive(Debug, Clone)]
 pub struct E2eResult {
     /// Team size.
     pub n: usize,
-    /// Telemetry in -> Command out.
+    /// Telemetry sent -> Command echoing it received.
     pub total: Summary,
     /// Telemetry sent -> RobotStates with it published by the bridge.
     pub bridge_in: Summary,
-    /// -> WheelCommands with the answer published by the controller.
+    /// -> WheelCommands computed from it published by the controller.
     pub controller: Summary,
     /// -> Command packet received.
     pub bridge_out: Summary,
-    /// Robots usable for the measurement (their command sign follows the heading).
-    pub usable: usize,
-    /// Flips without an answer within 1 s.
-    pub missed: usize,
+    /// Robots with at least one sample.
+    pub robots_sampled: usize,
+    /// Commands whose echo matched no remembered Telemetry (too old or never sent).
+    pub unmatched: u64,
+    /// Commands whose echo matched more than one remembered Telemetry.
+    pub ambiguous: u64,
+    /// Normal Commands without an echo.
+    pub no_echo: u64,
+    /// Commands repeating an echo already sampled (the bridge's re-sends).
+    pub repeats: u64,
+    /// Stop packets received during the measurement (the controller or the gate stopped).
+    pub stops: u64,
     /// Controller step (ms) seen in its status during the run: median and max.
     pub step_ms: (f64, f64),
 }
@@ -69,33 +94,67 @@ struct Robot {
     sec: Security,
     /// This run's session number (the bridge's replay window).
     session: u32,
-    /// The control point (fixed: only the heading changes, so the controller sees the same
-    /// positions, the same model and computes the same velocity).
+    /// The control point (fixed).
     cp: Vec2,
-    phi: f64,
+    /// The reported heading (towards the task place).
     theta: f64,
     seq: u32,
     next_tel: Instant,
-    last_sign: i32,
-    last_diff: i32,
-    last_lr: (i16, i16),
-    /// A Normal (non-stop) Command has arrived (its turn may be zero: a robot already facing
-    /// its commanded velocity gets equal wheel speeds).
+    /// (sequence number, send time ns) of the newest Telemetry packets, oldest first.
+    sent: VecDeque<(u32, u64)>,
+    /// The newest Telemetry sequence number already sampled.
+    sampled: Option<u32>,
+    /// A Normal Command has arrived.
     commanded: bool,
+    /// (Telemetry sequence number, first IPC stamp) of the states and the commands seen.
+    state_seen: VecDeque<(u32, u64)>,
+    cmd_seen: VecDeque<(u32, u64)>,
 }
 
-/// Commands received this iteration: (robot index, right - left, receive time ns).
-type Received = [(usize, i32, u64)];
-
-/// A stop condition of the telemetry pump.
-type Until<'a> = dyn FnMut(&[Robot], &Received) -> bool + 'a;
-
-fn sign(d: i32) -> i32 {
-    d.signum()
+/// What one echo matched in a robot's history.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EchoMatch {
+    /// Exactly one remembered Telemetry: its sequence number and send time.
+    One(u32, u64),
+    /// None.
+    Unmatched,
+    /// More than one.
+    Ambiguous,
 }
 
-/// Runs the measurement for team `robots` (control-point starts and goals), `flips` samples.
-pub fn run_team(env: &Env, robots: &[RobotSpec], flips: usize, dir: &Path) -> Result<E2eResult> {
+/// Matches a state echo against `sent` ((sequence number, send time) of the newest
+/// Telemetry packets) on the low 8 bits.
+pub fn match_echo(sent: &VecDeque<(u32, u64)>, echo: u8) -> EchoMatch {
+    let mut hits = sent.iter().filter(|(s, _)| (s & 0xFF) as u8 == echo);
+    match (hits.next(), hits.next()) {
+        (Some(&(s, t)), None) => EchoMatch::One(s, t),
+        (None, _) => EchoMatch::Unmatched,
+        (Some(_), Some(_)) => EchoMatch::Ambiguous,
+    }
+}
+
+fn remember(q: &mut VecDeque<(u32, u64)>, seq: u32, t: u64, cap: usize) {
+    if q.back().is_some_and(|&(s, _)| s == seq) {
+        return;
+    }
+    if q.len() == cap {
+        q.pop_front();
+    }
+    q.push_back((seq, t));
+}
+
+fn stamp_of(q: &VecDeque<(u32, u64)>, seq: u32) -> Option<u64> {
+    q.iter().find(|(s, _)| *s == seq).map(|&(_, t)| t)
+}
+
+/// Runs the measurement for team `robots` (control-point starts and goals) for `measure`
+/// after the commands flow.
+pub fn run_team(
+    env: &Env,
+    robots: &[RobotSpec],
+    measure: Duration,
+    dir: &Path,
+) -> Result<E2eResult> {
     let n = robots.len();
     let site = PrivateSite::write(
         dir,
@@ -117,25 +176,24 @@ pub fn run_team(env: &Env, robots: &[RobotSpec], flips: usize, dir: &Path) -> Re
         sock.set_nonblocking(true)?;
         let cp = Vec2::new(r.start[0], r.start[1]);
         let g = Vec2::new(r.goal[0], r.goal[1]);
-        let phi = (g.y - cp.y).atan2(g.x - cp.x);
         team.push(Robot {
             sock,
             id: i as u16,
             sec: Security::Authenticated(key),
             session,
             cp,
-            phi,
-            theta: phi,
+            theta: (g.y - cp.y).atan2(g.x - cp.x),
             seq: 1,
             next_tel: now + Duration::from_millis((i as u64 * 50) / n.max(1) as u64),
-            last_sign: 0,
-            last_diff: 0,
-            last_lr: (0, 0),
+            sent: VecDeque::with_capacity(HISTORY),
+            sampled: None,
             commanded: false,
+            state_seen: VecDeque::with_capacity(2 * HISTORY),
+            cmd_seen: VecDeque::with_capacity(2 * HISTORY),
         });
     }
     let mut procs = stack::spawn_base(&site)?;
-    let result = measure(env, &site, &mut team, flips);
+    let result = run_measurement(env, &site, &mut team, measure);
     let codes = stack::stop_all(&mut procs);
     let r = result?;
     if let Some((name, c)) = codes.iter().find(|(_, c)| *c != 0) {
@@ -174,14 +232,15 @@ fn send_telemetry(
     k: usize,
     d: f64,
     buf: &mut [u8],
-) -> Result<u64> {
+) -> Result<()> {
     let tel = telemetry(env, team, k, d);
     let r = &mut team[k];
+    let seq = r.seq;
     let p = Packet::new(
         Header {
             robot_id: r.id,
             flags: 0,
-            seq: r.seq,
+            seq,
             timestamp_us: monotonic_ns() / 1000,
         },
         Message::Telemetry(tel),
@@ -193,32 +252,92 @@ fn send_telemetry(
         .map_err(|e| anyhow::anyhow!("encode: {e:?}"))?;
     let t = monotonic_ns();
     r.sock.send_to(&buf[..len], site.bridge)?;
-    Ok(t)
+    remember(&mut r.sent, seq, t, HISTORY);
+    Ok(())
 }
 
-/// Receives what the bridge sent every robot; returns (robot, diff, receive time) of Commands.
-fn drain_commands(team: &mut [Robot], buf: &mut [u8], got: &mut Vec<(usize, i32, u64)>) {
-    got.clear();
+/// Samples and counts of one run.
+#[derive(Default)]
+struct Tally {
+    total: Vec<f64>,
+    b_in: Vec<f64>,
+    ctl: Vec<f64>,
+    b_out: Vec<f64>,
+    unmatched: u64,
+    ambiguous: u64,
+    no_echo: u64,
+    repeats: u64,
+    stops: u64,
+    per_robot: Vec<u64>,
+}
+
+/// Receives what the bridge sent every robot; with `tally`, turns each Command into a sample
+/// or a count.
+fn drain_commands(team: &mut [Robot], buf: &mut [u8], mut tally: Option<&mut Tally>) {
+    let ms = |a: u64, b: u64| a.saturating_sub(b) as f64 * 1e-6;
     for (k, r) in team.iter_mut().enumerate() {
         while let Ok((len, _)) = r.sock.recv_from(buf) {
             let t = monotonic_ns();
-            if let Ok(f) = r.sec.open(&buf[..len], Direction::ToRobot)
-                && let Message::Command(c) = f.packet.message
-                && !c.stop
+            let Ok(f) = r.sec.open(&buf[..len], Direction::ToRobot) else {
+                continue;
+            };
+            let c = match f.packet.message {
+                Message::Command(c) if !c.stop => c,
+                Message::Stop(_) => {
+                    if let Some(tl) = tally.as_deref_mut() {
+                        tl.stops += 1;
+                    }
+                    continue;
+                }
+                _ => continue,
+            };
+            r.commanded = true;
+            let Some(tl) = tally.as_deref_mut() else {
+                continue;
+            };
+            let Some(echo) = c.state_echo else {
+                tl.no_echo += 1;
+                continue;
+            };
+            let (seq, t_sent) = match match_echo(&r.sent, echo) {
+                EchoMatch::One(s, t) => (s, t),
+                EchoMatch::Unmatched => {
+                    tl.unmatched += 1;
+                    continue;
+                }
+                EchoMatch::Ambiguous => {
+                    tl.ambiguous += 1;
+                    continue;
+                }
+            };
+            if r.sampled.is_some_and(|s| s >= seq) {
+                tl.repeats += 1;
+                continue;
+            }
+            r.sampled = Some(seq);
+            tl.total.push(ms(t, t_sent));
+            if let Some(n) = tl.per_robot.get_mut(k) {
+                *n += 1;
+            }
+            if let (Some(s), Some(cmd)) = (stamp_of(&r.state_seen, seq), stamp_of(&r.cmd_seen, seq))
+                && s >= t_sent
+                && cmd >= s
+                && t >= cmd
             {
-                let diff = i32::from(c.right) - i32::from(c.left);
-                r.last_diff = diff;
-                r.last_lr = (c.left, c.right);
-                r.last_sign = sign(diff);
-                r.commanded = true;
-                got.push((k, diff, t));
+                tl.b_in.push(ms(s, t_sent));
+                tl.ctl.push(ms(cmd, s));
+                tl.b_out.push(ms(t, cmd));
             }
         }
     }
 }
 
-#[allow(clippy::too_many_lines)]
-fn measure(env: &Env, site: &PrivateSite, team: &mut [Robot], flips: usize) -> Result<E2eResult> {
+fn run_measurement(
+    env: &Env,
+    site: &PrivateSite,
+    team: &mut [Robot],
+    measure: Duration,
+) -> Result<E2eResult> {
     let n = team.len();
     let d = dcm_core::unicycle::DriveParams::default().projection;
     let node = DcmNode::new("dcm-bench-e2e", &site.prefix)?;
@@ -226,15 +345,19 @@ fn measure(env: &Env, site: &PrivateSite, team: &mut [Robot], flips: usize) -> R
     let mut cmds = node.latest::<WheelCommands>()?;
     let mut status = node.inbox::<dcm_msgs::ControllerStatus>()?;
     let mut buf = vec![0u8; 1024];
-    let mut tbuf = vec![0u8; 1024];
-    let mut got = vec![];
     let mut steps_us: Vec<f64> = vec![];
-    let mut rng = ChaCha8Rng::seed_from_u64(n as u64);
-    // Keeps every robot reporting at 20 Hz; returns when `until` returns true or on timeout.
+    let mut tally = Tally {
+        per_robot: vec![0; n],
+        ..Tally::default()
+    };
+    // Keeps every robot reporting at 20 Hz and records the IPC stamps; returns when `until`
+    // holds or after `timeout`. With `sample`, every Command is a sample or a count.
     let mut pump = |team: &mut [Robot],
                     timeout: Duration,
-                    until: &mut Until<'_>,
-                    steps_us: &mut Vec<f64>|
+                    sample: bool,
+                    tally: &mut Tally,
+                    steps_us: &mut Vec<f64>,
+                    until: &dyn Fn(&[Robot]) -> bool|
      -> Result<bool> {
         let t0 = Instant::now();
         loop {
@@ -242,12 +365,36 @@ fn measure(env: &Env, site: &PrivateSite, team: &mut [Robot], flips: usize) -> R
             for k in 0..team.len() {
                 if now >= team[k].next_tel {
                     send_telemetry(env, site, team, k, d, &mut buf)?;
-                    team[k].next_tel += Duration::from_millis(50);
+                    team[k].next_tel += TELEMETRY_PERIOD;
                 }
             }
-            drain_commands(team, &mut buf, &mut got);
+            if states.poll().unwrap_or(false)
+                && let Some(m) = states.get()
+                && let Ok(list) = m.as_slice()
+            {
+                let stamp = m.header.stamp_ns;
+                for s in list {
+                    if let (Some(r), Some(seq)) =
+                        (team.get_mut(usize::from(s.id)), s.telemetry_seq())
+                    {
+                        remember(&mut r.state_seen, seq, stamp, 2 * HISTORY);
+                    }
+                }
+            }
+            if cmds.poll().unwrap_or(false)
+                && let Some(m) = cmds.get()
+                && let Ok(list) = m.as_slice()
+            {
+                let stamp = m.header.stamp_ns;
+                for c in list {
+                    if let (Some(r), Some(seq)) = (team.get_mut(usize::from(c.id)), c.state_seq()) {
+                        remember(&mut r.cmd_seen, seq, stamp, 2 * HISTORY);
+                    }
+                }
+            }
+            drain_commands(team, &mut buf, sample.then_some(&mut *tally));
             let _ = status.drain(64, |s| steps_us.push(f64::from(s.last_step_us)));
-            if until(team, &got) {
+            if until(team) {
                 return Ok(true);
             }
             if t0.elapsed() > timeout {
@@ -257,12 +404,13 @@ fn measure(env: &Env, site: &PrivateSite, team: &mut [Robot], flips: usize) -> R
         }
     };
     // 1. Commands flowing to every robot (after ingest's first model and the warm-up).
-    let t_start = Instant::now();
     let flowing = pump(
         team,
         Duration::from_secs(40),
-        &mut |t: &[Robot], _| t.iter().all(|r| r.commanded),
+        false,
+        &mut tally,
         &mut steps_us,
+        &|t: &[Robot]| t.iter().all(|r| r.commanded),
     )?;
     if !flowing {
         bail!(
@@ -270,148 +418,59 @@ fn measure(env: &Env, site: &PrivateSite, team: &mut [Robot], flips: usize) -> R
             site.dir.join("logs").display()
         );
     }
-    // 2. Face the commanded velocity: the controller's u (from the Command and the heading)
-    //    is what the two test headings straddle. u settles within seconds of the warm-up
-    //    (the model is still learning the constant readings): repeat until it moves less
-    //    than 0.15 rad for every robot, at most 8 times.
-    let drive = dcm_core::unicycle::DriveParams::default();
+    // 2. Settle for a second (the controller's step times after the warm-up), then measure.
     pump(
         team,
-        Duration::from_secs(4),
-        &mut |_, _| false,
+        Duration::from_secs(1),
+        false,
+        &mut tally,
         &mut steps_us,
+        &|_| false,
     )?;
-    for _ in 0..8 {
-        let mut moved = 0.0f64;
-        for r in team.iter_mut() {
-            let (l, rr) = r.last_lr;
-            let (v, w) = dcm_core::unicycle::unicycle_from_wheels(
-                f64::from(l) * drive.unit_speed,
-                f64::from(rr) * drive.unit_speed,
-                drive.axle,
-            );
-            let u = dcm_core::unicycle::unicycle_to_si(v, w, r.theta, d);
-            if u.norm() > 1e-3 {
-                let psi = u.y.atan2(u.x);
-                moved = moved.max(dcm_core::unicycle::wrap_angle(psi - r.phi).abs());
-                r.phi = psi;
-            }
-            r.theta = r.phi;
-        }
-        pump(
-            team,
-            Duration::from_millis(1000),
-            &mut |_, _| false,
-            &mut steps_us,
-        )?;
-        if moved < 0.15 {
-            break;
-        }
-    }
-    // 3. Calibration: each test heading held for 1.5 s; the sign of (right - left) under each.
-    let mut signs = vec![[0i32; 2]; n];
-    for (h, off) in [FLIP, -FLIP].into_iter().enumerate() {
-        for r in team.iter_mut() {
-            r.theta = r.phi + off;
-        }
-        pump(
-            team,
-            Duration::from_millis(1500),
-            &mut |_, _| false,
-            &mut steps_us,
-        )?;
-        for (k, r) in team.iter().enumerate() {
-            signs[k][h] = if r.last_diff.abs() >= 20 {
-                r.last_sign
-            } else {
-                0
-            };
-        }
-    }
-    let usable: Vec<usize> = (0..n)
-        .filter(|&k| signs[k][0] != 0 && signs[k][1] != 0 && signs[k][0] != signs[k][1])
-        .collect();
-    if usable.is_empty() {
-        bail!("no robot's command follows its heading (signs {signs:?})");
-    }
-    // 4. Flips, one robot at a time.
-    let (mut total, mut b_in, mut ctl, mut b_out) = (vec![], vec![], vec![], vec![]);
-    let mut missed = 0usize;
-    let mut state_of = vec![1usize; n]; // all robots now hold heading index 1 (-FLIP)
-    for f in 0..flips {
-        let k = usable[f % usable.len()];
-        let h = 1 - state_of[k];
-        state_of[k] = h;
-        let want = signs[k][h];
-        let theta = team[k].phi + if h == 0 { FLIP } else { -FLIP };
-        team[k].theta = theta;
-        let t_sent = send_telemetry(env, site, team, k, d, &mut tbuf)?;
-        team[k].next_tel = Instant::now() + Duration::from_millis(50);
-        let id = team[k].id;
-        let mut t_state = None;
-        let mut t_cmd = None;
-        let mut t_recv = None;
-        let ok = pump(
-            team,
-            Duration::from_secs(1),
-            &mut |_, got| {
-                if t_state.is_none()
-                    && states.poll().unwrap_or(false)
-                    && let Some(s) = states.get()
-                    && let Ok(Some(r)) = s.find(id)
-                    && (r.theta - theta).abs() < 1e-3
-                {
-                    t_state = Some(s.header.stamp_ns);
-                }
-                if t_cmd.is_none()
-                    && cmds.poll().unwrap_or(false)
-                    && let Some(c) = cmds.get()
-                    && let Ok(list) = c.as_slice()
-                    && let Some(c) = list.iter().find(|c| c.id == id)
-                    && sign(i32::from(c.right) - i32::from(c.left)) == want
-                {
-                    t_cmd = Some(cmds.get().map_or(0, |m| m.header.stamp_ns));
-                }
-                if let Some(&(_, diff, t)) = got.iter().find(|(kk, _, _)| *kk == k)
-                    && sign(diff) == want
-                {
-                    t_recv = Some(t);
-                    return true;
-                }
-                false
-            },
-            &mut steps_us,
-        )?;
-        match (ok, t_recv) {
-            (true, Some(t)) => {
-                let ms = |a: u64, b: u64| a.saturating_sub(b) as f64 * 1e-6;
-                total.push(ms(t, t_sent));
-                if let (Some(s), Some(c)) = (t_state, t_cmd)
-                    && s >= t_sent
-                    && c >= s
-                    && t >= c
-                {
-                    b_in.push(ms(s, t_sent));
-                    ctl.push(ms(c, s));
-                    b_out.push(ms(t, c));
-                }
-            }
-            _ => missed += 1,
-        }
-        // A random pause decorrelates the flips from the three loops' phases.
-        let pause = Duration::from_millis(rng.random_range(80..220));
-        pump(team, pause, &mut |_, _| false, &mut steps_us)?;
-    }
-    let _ = t_start;
+    steps_us.clear();
+    pump(team, measure, true, &mut tally, &mut steps_us, &|_| false)?;
     let st = Summary::of(&steps_us);
     Ok(E2eResult {
         n,
-        total: Summary::of(&total),
-        bridge_in: Summary::of(&b_in),
-        controller: Summary::of(&ctl),
-        bridge_out: Summary::of(&b_out),
-        usable: usable.len(),
-        missed,
+        total: Summary::of(&tally.total),
+        bridge_in: Summary::of(&tally.b_in),
+        controller: Summary::of(&tally.ctl),
+        bridge_out: Summary::of(&tally.b_out),
+        robots_sampled: tally.per_robot.iter().filter(|&&c| c > 0).count(),
+        unmatched: tally.unmatched,
+        ambiguous: tally.ambiguous,
+        no_echo: tally.no_echo,
+        repeats: tally.repeats,
+        stops: tally.stops,
         step_ms: (st.p50 * 1e-3, st.max * 1e-3),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn echoes_match_on_the_low_byte_once() {
+        let mut q = VecDeque::new();
+        for (i, seq) in (0xFFFF_FFF0u32..=0xFFFF_FFFF).chain(0..16).enumerate() {
+            remember(&mut q, seq, 1000 + i as u64, HISTORY);
+        }
+        assert_eq!(q.len(), HISTORY);
+        // Across the 2^32 wrap: 0x03 is the 20th packet, 0xF5 the 6th.
+        assert_eq!(match_echo(&q, 0x03), EchoMatch::One(3, 1019));
+        assert_eq!(match_echo(&q, 0xF5), EchoMatch::One(0xFFFF_FFF5, 1005));
+        assert_eq!(match_echo(&q, 0x80), EchoMatch::Unmatched);
+        // A history spanning more than 256 sequence numbers is ambiguous.
+        let mut wide = VecDeque::new();
+        remember(&mut wide, 5, 1, 4);
+        remember(&mut wide, 261, 2, 4);
+        assert_eq!(match_echo(&wide, 5), EchoMatch::Ambiguous);
+        // The oldest falls out of a full history; a repeated sequence number is kept once.
+        remember(&mut q, 16, 9999, HISTORY);
+        remember(&mut q, 16, 10_000, HISTORY);
+        assert_eq!(q.len(), HISTORY);
+        assert_eq!(match_echo(&q, 0xF0), EchoMatch::Unmatched);
+        assert_eq!(stamp_of(&q, 16), Some(9999));
+    }
 }

@@ -624,39 +624,41 @@ pub fn render(dir: &Path) -> Result<String> {
             md,
             "The three daemons (shipped site timing: bridge 50 Hz, controller 20 Hz, deadline \
              40 ms) on a private site; this process plays the robots on their UDP sockets \
-             (protocol v2, the site's keys). Teams: N = 5 the shipped scenario, other N a random \
-             team with far task places on the shipped world (N <= 20) or on the corridor world \
-             (N = 50, 100: the shipped arena holds no connected random team of 100; with the task \
-             hold and the walk back off, since a team of that size is never certified and a held \
-             robot's command does not turn). Only robots whose commanded turn follows their heading are usable; \
-             a flip with no answer within 1 s is missed (not in the latency). The robots' \
-             control points stand still (so the model holds one point per directed link, \
-             Q = N (N - 1)); one robot at a time turns its reported heading to +-0.7 rad about the \
-             velocity the controller commands it, which flips the sign of its commanded turn; \
-             latency = first Command packet with the new sign - the Telemetry that carried the new \
-             heading (two loopback hops included). Breakdown from the same run's IPC stamps: \
-             *bridge in* until the bridge published the state, *controller* until the controller \
-             published the answer (waiting for its next tick + the step), *bridge out* until the \
-             packet arrived. Milliseconds.\n"
+             (protocol v2, the site's keys), each reporting at 20 Hz with its control point \
+             standing still. Teams: N = 5 the shipped scenario, other N a random team with far \
+             task places on the shipped world (N <= 20) or on the corridor world (N = 50, 100: \
+             the shipped arena holds no connected random team of 100); the shipped method \
+             parameters. Every Command echoes the low 8 bits of the sequence number of the \
+             Telemetry its state came from (PROTOCOL.md 2.3); latency = receive time of the \
+             first Command with a given echo - send time of that Telemetry (two loopback hops \
+             included), so every robot is sampled at every N. Dropped and counted: echoes that \
+             match none of the robot's last 32 Telemetry packets (unmatched), Commands without \
+             an echo, re-sends of an echo already sampled; Stops received. Breakdown from the \
+             same run's IPC stamps: *bridge in* until the bridge published the state with that \
+             sequence number, *controller* until the controller published the command computed \
+             from it (waiting for its next tick + the step), *bridge out* until the packet \
+             arrived. Milliseconds.\n"
         )?;
         writeln!(
             md,
-            "| N | samples | p50 | p99 | max | bridge in p50 | controller p50 | bridge out p50 | usable robots | missed | controller step p50 / max |\n|---|---|---|---|---|---|---|---|---|---|---|"
+            "| N | samples | robots sampled | p50 | p99 | max | bridge in p50 | controller p50 | bridge out p50 | unmatched | no echo | stops | controller step p50 / max |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         )?;
         for r in 0..t.rows.len() {
             writeln!(
                 md,
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} / {} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} / {} |",
                 t.text(r, "n"),
                 t.text(r, "total_ms_n"),
+                t.text(r, "robots_sampled"),
                 f(t.num(r, "total_ms_p50"), 1),
                 f(t.num(r, "total_ms_p99"), 1),
                 f(t.num(r, "total_ms_max"), 1),
                 f(t.num(r, "bridge_in_ms_p50"), 1),
                 f(t.num(r, "controller_ms_p50"), 1),
                 f(t.num(r, "bridge_out_ms_p50"), 1),
-                t.text(r, "usable"),
-                t.text(r, "missed"),
+                t.text(r, "unmatched"),
+                t.text(r, "no_echo"),
+                t.text(r, "stops"),
                 f(t.num(r, "step_p50_ms"), 2),
                 f(t.num(r, "step_max_ms"), 2),
             )?;

@@ -2,6 +2,7 @@
 //! line per result and writes its CSV table into the results folder.
 
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use anyhow::Result;
 
@@ -579,31 +580,33 @@ const E2E_SHIPPED_WORLD_MAX: usize = 20;
 
 /// Benchmark 5: end to end ([`E2E_SIZES`] by default): N = 5 the shipped scenario, other N
 /// a random team with far task places (the sweep's `random_team`) on the shipped world, or on
-/// the corridor world above [`E2E_SHIPPED_WORLD_MAX`] robots; the shipped method parameters,
-/// with the task hold and the walk back off on the corridor (see there). Writes `e2e.csv`
-/// (milliseconds).
+/// the corridor world above [`E2E_SHIPPED_WORLD_MAX`] robots; the shipped method parameters
+/// (the heading-flip probe of sessions 13-15 needed the task hold and the walk back off on the
+/// corridor; the state echo does not). Writes `e2e.csv` (milliseconds).
 pub fn e2e(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
-    let flips = if opts.quick { 40 } else { 300 };
+    let measure = Duration::from_secs(if opts.quick { 4 } else { 15 });
     let header = cols(
-        &["n", "usable", "missed", "step_p50_ms", "step_max_ms"],
+        &[
+            "n",
+            "robots_sampled",
+            "unmatched",
+            "ambiguous",
+            "no_echo",
+            "repeats",
+            "stops",
+            "step_p50_ms",
+            "step_max_ms",
+        ],
         &["total_ms", "bridge_in_ms", "controller_ms", "bridge_out_ms"],
     );
     let hdr: Vec<&str> = header.iter().map(String::as_str).collect();
     let mut t = Table::new(&hdr);
     // Loaded once, for every size that needs it.
     let large = if sizes.iter().any(|&n| n > E2E_SHIPPED_WORLD_MAX) {
-        let mut e = Env::load_from(
+        Some(Env::load_from(
             &scene::workspace_dir().join("data/gen-corridor"),
             &scene::config_dir().join("paper-5.toml"),
-        )?;
-        // The probe sees a latency only while a robot's command turns: a team of 50-100
-        // whose tree is never certified (issue 11: the learner cannot hold ~2,450-9,900
-        // standing links) is held and retraces nothing, u = 0 for nearly every robot. With
-        // the hold and the walk back off, the same pipeline answers with the task's
-        // controls through the same QP.
-        e.scenario.control.hold_task_while_uncertified = false;
-        e.scenario.control.retrace = false;
-        Some(e)
+        )?)
     } else {
         None
     };
@@ -618,25 +621,35 @@ pub fn e2e(env: &Env, opts: &Opts, sizes: &[usize]) -> Result<Table> {
             scene::team(env, n, 1000 * n as u64 + 7).specs()
         };
         let dir = opts.path(&format!("e2e-run-{n}"));
-        let r = e2e::run_team(env, &robots, flips, &dir)?;
+        let r = e2e::run_team(env, &robots, measure, &dir)?;
         println!(
-            "e2e   N={:3}: telemetry in -> command out p50 {:.1} p99 {:.1} max {:.1} ms | bridge in {:.1}, controller {:.1}, bridge out {:.1} ms p50 | {} usable robots, {} missed, step p50 {:.2} max {:.2} ms",
+            "e2e   N={:3}: telemetry in -> command out p50 {:.1} p99 {:.1} max {:.1} ms ({} samples, {}/{} robots) | bridge in {:.1}, controller {:.1}, bridge out {:.1} ms p50 | unmatched {}, ambiguous {}, no echo {}, repeats {}, stops {} | step p50 {:.2} max {:.2} ms",
             n,
             r.total.p50,
             r.total.p99,
             r.total.max,
+            r.total.n,
+            r.robots_sampled,
+            n,
             r.bridge_in.p50,
             r.controller.p50,
             r.bridge_out.p50,
-            r.usable,
-            r.missed,
+            r.unmatched,
+            r.ambiguous,
+            r.no_echo,
+            r.repeats,
+            r.stops,
             r.step_ms.0,
             r.step_ms.1
         );
         let mut row = vec![
             n.to_string(),
-            r.usable.to_string(),
-            r.missed.to_string(),
+            r.robots_sampled.to_string(),
+            r.unmatched.to_string(),
+            r.ambiguous.to_string(),
+            r.no_echo.to_string(),
+            r.repeats.to_string(),
+            r.stops.to_string(),
             format!("{:.3}", r.step_ms.0),
             format!("{:.3}", r.step_ms.1),
         ];

@@ -125,6 +125,8 @@ fn telemetry_becomes_states_and_every_rssi_entry_a_sample() {
     let bridge = h.bridge;
     // send_times[i][k]: when robot i sent its k-th telemetry.
     let mut send_times: Vec<Vec<u64>> = vec![Vec::new(); N];
+    // sent_seqs[i][k]: the header sequence number of that telemetry.
+    let mut sent_seqs: Vec<Vec<u32>> = vec![Vec::new(); N];
     let mut samples = Vec::new();
     let mut next = monotonic_ns();
     h.pump_for(700 * MS, |h| {
@@ -169,6 +171,7 @@ fn telemetry_becomes_states_and_every_rssi_entry_a_sample() {
                     peers,
                 };
                 send_times[i].push(monotonic_ns());
+                sent_seqs[i].push(r.seq);
                 r.telemetry(bridge, t);
             }
         }
@@ -188,8 +191,14 @@ fn telemetry_becomes_states_and_every_rssi_entry_a_sample() {
         assert_eq!(r.id, i as u16);
         assert_eq!(
             r.flags,
-            robot_flags::ALIVE | robot_flags::ENABLED,
+            robot_flags::ALIVE | robot_flags::ENABLED | robot_flags::TELEMETRY_SEQ,
             "robot {i}"
+        );
+        // The state names the telemetry its pose came from: the last or the one before.
+        let seq = r.telemetry_seq().expect("a telemetry seq");
+        assert!(
+            sent_seqs[i].iter().rev().take(2).any(|&s| s == seq),
+            "robot {i}: {seq}"
         );
         assert_eq!(r.x, i as f64 + 0.5);
         assert_eq!(r.y, -(i as f64) * 0.25);

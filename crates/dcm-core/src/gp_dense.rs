@@ -1005,20 +1005,23 @@ fn packed_col(c: usize, m: usize) -> usize {
     c * m - c * c.saturating_sub(1) / 2
 }
 
-/// Direct-mapped [`LocalFactor`]s by link key (slot = key mod slots; each entry keeps its key,
-/// so two keys sharing a slot only evict each other).
+/// [`LocalFactor`]s by link key (slot = key mod slots; each entry keeps its key). Only for
+/// teams of at most [`FactorCache::MAX_SLOTS`] links: a larger team ranks each link again
+/// only every tens of ticks (128 of its thousands per tick), when its points have mostly
+/// changed, and the slots would outgrow the caches (measured at N = 100: no gain).
 #[derive(Clone, Default)]
 struct FactorCache {
     slots: Vec<LocalFactor>,
 }
 
 impl FactorCache {
-    /// At most this many slots (4.6 kB each): every link of a team of up to 64 robots.
+    /// At most this many links (4.6 kB each): every link of a team of up to 64 robots.
     const MAX_SLOTS: usize = 4096;
 
     fn new(links: usize) -> Self {
+        let n = if links <= Self::MAX_SLOTS { links } else { 0 };
         Self {
-            slots: vec![LocalFactor::default(); links.min(Self::MAX_SLOTS)],
+            slots: vec![LocalFactor::default(); n],
         }
     }
 

@@ -17,6 +17,9 @@
 //!   the leading block one place down and right and advances the offset: evicting the oldest
 //!   point (usually the first) moves no data at all. When an append finds no spare row, the
 //!   factor is moved back to the buffer's origin (one O(Q^2) copy per `budget / 4` evictions).
+//!   An append that evicts does the update and its own forward substitution in one pass over
+//!   the trailing block (`OnlineGp::replace`, `chol_update`): the block is read and
+//!   written once, not updated and then read again.
 //!
 //! `L` is never refactorised from scratch per sample. All storage is allocated at construction:
 //! after start-up no operation allocates.

@@ -147,6 +147,25 @@ fn assert_commands_match(out: &TickOutput, oracle: &[(i16, i16)]) {
     }
 }
 
+/// One tick at `NOW` on these states, without a model.
+fn run_without_model(
+    tick: &mut Tick,
+    out: &mut TickOutput,
+    states: &[RobotState],
+    readings: &ReadingTable,
+    goals: &[Vec2],
+) {
+    let input = TickInput {
+        now_ns: NOW,
+        started: Instant::now(),
+        states: Some(states),
+        model: None,
+        readings,
+        goals,
+    };
+    tick.run(&input, out);
+}
+
 fn table() -> ReadingTable {
     let mut t = ReadingTable::new(&[0, 1, 2]);
     t.ingest(&readings(NOW - 1_000_000), NOW, 100_000_000);
@@ -391,15 +410,7 @@ fn a_robot_seen_before_then_silent_is_absent_and_the_others_go_on() {
     let mut tick = Tick::new(&s);
     let mut out = TickOutput::new(&s.ids);
     let run = |tick: &mut Tick, out: &mut TickOutput, st: &[RobotState]| {
-        let input = TickInput {
-            now_ns: NOW,
-            started: Instant::now(),
-            states: Some(st),
-            model: None,
-            readings: &readings,
-            goals: &s.goals,
-        };
-        tick.run(&input, out);
+        run_without_model(tick, out, st, &readings, &s.goals)
     };
     run(&mut tick, &mut out, &states(NOW));
     assert_eq!(out.mode, CommandMode::Normal);
@@ -443,15 +454,7 @@ fn commands_echo_the_state_they_were_computed_from() {
     let mut tick = Tick::new(&s);
     let mut out = TickOutput::new(&s.ids);
     let run = |tick: &mut Tick, out: &mut TickOutput, st: &[RobotState]| {
-        let input = TickInput {
-            now_ns: NOW,
-            started: Instant::now(),
-            states: Some(st),
-            model: None,
-            readings: &readings,
-            goals: &s.goals,
-        };
-        tick.run(&input, out);
+        run_without_model(tick, out, st, &readings, &s.goals)
     };
     let seq_of = |id: u16| 0xABCD_0000_u32 + 0x101 * u32::from(id);
     let mut st = states(NOW);

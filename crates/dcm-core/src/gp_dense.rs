@@ -1260,6 +1260,13 @@ mod tests {
     }
 
     fn dense_of(gp: &OnlineGp, cap: usize, batch: usize) -> DenseGp {
+        let mut d = DenseGp::new(cap, batch);
+        load_into(&mut d, gp);
+        d
+    }
+
+    /// Loads `gp`'s snapshot into `d` (as the controller does with a new one).
+    fn load_into(d: &mut DenseGp, gp: &OnlineGp) {
         let mut gp = gp.clone();
         let mut chol = vec![];
         gp.export_packed(&mut chol);
@@ -1271,9 +1278,7 @@ mod tests {
             sigma_f: gp.params().sigma_f,
             length: gp.params().length,
         };
-        let mut d = DenseGp::new(cap, batch);
         d.load(&view).unwrap();
-        d
     }
 
     // The straightforward evaluations as they were before the vectorised ones (libm exp,
@@ -1828,18 +1833,7 @@ mod tests {
                 // A new snapshot loaded into the same model (its generation moves on): the
                 // factor of the same ordered points is rebuilt, not reused.
                 let _ = dense.local_reusing(&xs, set, key, &mut f);
-                let mut other = filled(12 + round as u64, 300, 300);
-                let mut chol = vec![];
-                other.export_packed(&mut chol);
-                let alpha = other.alpha().to_vec();
-                let view = PackedGp {
-                    x: other.inputs(),
-                    alpha: &alpha,
-                    chol: &chol,
-                    sigma_f: other.params().sigma_f,
-                    length: other.params().length,
-                };
-                dense.load(&view).unwrap();
+                load_into(&mut dense, &filled(12 + round as u64, 300, 300));
                 assert!(!f.holds(key, dense.generation(), set));
                 let got = dense.local_reusing(&xs, set, key, &mut f);
                 assert!(

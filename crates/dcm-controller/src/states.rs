@@ -77,19 +77,10 @@ fn find(states: &[RobotState], id: u16) -> Option<&RobotState> {
     states.iter().find(|r| r.id == id)
 }
 
-/// Robot `id`'s usable state in `states`: its stamp and pose, and its age at `now_ns` (a
-/// stamp from the future has age 0), or why it cannot be used.
+/// Robot `id`'s usable state in `states`: its stamp and pose, its age at `now_ns` (a stamp
+/// from the future has age 0) and its Telemetry sequence number
+/// ([`RobotState::telemetry_seq`]), or why it cannot be used.
 fn usable(
-    states: &[RobotState],
-    id: u16,
-    now_ns: u64,
-    max_age_ns: u64,
-) -> Result<(u64, Pose, u64), StateFault> {
-    usable_state(states, id, now_ns, max_age_ns).map(|(stamp, pose, age, _)| (stamp, pose, age))
-}
-
-/// [`usable`] and the state's Telemetry sequence number ([`RobotState::telemetry_seq`]).
-fn usable_state(
     states: &[RobotState],
     id: u16,
     now_ns: u64,
@@ -132,7 +123,7 @@ pub fn gather(
     let states = states.ok_or(StateFault::NoStates)?;
     let mut oldest = 0;
     for (&id, pose) in ids.iter().zip(poses.iter_mut()) {
-        let (_, p, age) = usable(states, id, now_ns, max_age_ns)?;
+        let (_, p, age, _) = usable(states, id, now_ns, max_age_ns)?;
         *pose = p;
         oldest = oldest.max(age);
     }
@@ -169,7 +160,7 @@ pub fn gather_team(
     let mut present = 0;
     for (k, &id) in ids.iter().enumerate() {
         let seq = seqs.get_mut(k);
-        match usable_state(states, id, now_ns, max_age_ns) {
+        match usable(states, id, now_ns, max_age_ns) {
             Ok((stamp, pose, age, tel_seq)) => {
                 if let Some(s) = seq {
                     *s = tel_seq;

@@ -72,7 +72,14 @@ fn a_remote_monitor_through_zenoh_receives_the_status_and_sets_tasks() {
     );
     let mut gw_args = vec!["serve".to_string()];
     gw_args.extend(site_args.iter().cloned());
-    gw_args.extend(["--listen".to_string(), endpoint.clone(), op_arg.clone()]);
+    // Telemetry faster than the bridge's 50 Hz: each bridge state must still reach the
+    // remote once (the gateway once resent the latest state when nothing new had come).
+    gw_args.extend([
+        "--listen".to_string(),
+        endpoint.clone(),
+        op_arg.clone(),
+        "--telemetry-hz=100".to_string(),
+    ]);
     procs.0.push(
         Proc::start(
             &bins,

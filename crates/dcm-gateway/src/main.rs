@@ -150,6 +150,7 @@ fn serve(
     let mut states = node.latest::<RobotStates>()?;
     let mut places_in = node.latest::<TaskPlaces>()?;
     let mut places_seq = None;
+    let mut telemetry_seq = None;
     let signals = dcm_daemon::Signals::install().context("installing signal handlers")?;
     let stop = signals.shutdown_flag();
     let period = Duration::from_secs_f64(1.0 / hz.clamp(0.1, 100.0));
@@ -196,10 +197,14 @@ fn serve(
         }
         if Instant::now() >= next_telemetry {
             next_telemetry += period;
+            // Only a state not sent before: when the bridge is slower than the telemetry
+            // rate, the latest sample is still the one already sent.
             states.poll()?;
             if let Some(s) = states.get()
+                && telemetry_seq != Some(s.header().seq)
                 && let Ok(robots) = s.as_slice()
             {
+                telemetry_seq = Some(s.header().seq);
                 let msg = dcm_record::topics::States::from_robots(
                     s.header().stamp_ns,
                     s.header().seq,

@@ -1,0 +1,204 @@
+//! How well calibrated is the model where the barrier binds? Re-runs sweep trials with DCM
+//! and, at every step, evaluates the exact posterior of the snapshot the step used at each
+//! tree link (both directions), against the run's truth: z = (truth - mu) / sigma, binned by
+//! sigma. Also the held-out reading's error e = r - mu (the reading taken at that step, not
+//! yet in the snapshot). Args: team size, trials... Env: DCM_WORLD, DCM_SCEN, DCM_TRUTH_BW,
+//! DCM_NEAREST.
+use dcm_core::gp::{GpInput, Posterior};
+use dcm_core::gp_dense::DenseGp;
+use dcm_sim::run::{StepSink, StepView};
+use dcm_world::scenario::Scenario;
+
+const BINS: [f64; 5] = [0.0, 0.5, 1.0, 2.0, f64::INFINITY];
+
+#[derive(Default, Clone)]
+struct Bin {
+    n: usize,
+    sz: f64,
+    szz: f64,
+    below1: usize,
+    below2: usize,
+    see: f64,
+    sett: f64,
+    svar: f64,
+}
+
+struct Calib<'a> {
+    gp: DenseGp,
+    loaded: bool,
+    stamp: u64,
+    truth: &'a dyn dcm_world::RssiField,
+    eps: f64,
+    n: usize,
+    bins: Vec<Bin>,
+    scale: (f64, usize),
+}
+
+impl StepSink for Calib<'_> {
+    fn snapshot(
+        &mut self,
+        id: (u64, u64),
+        gp: &dcm_core::gp_view::PackedGp<'_>,
+    ) -> anyhow::Result<()> {
+        self.gp.load(gp)?;
+        // The marginal likelihood's variance scale: y^T (K + S)^-1 y / Q.
+        let q = gp.alpha.len();
+        if q > 50 {
+            let c: f64 = self
+                .gp
+                .labels()
+                .iter()
+                .zip(gp.alpha)
+                .map(|(y, a)| y * a)
+                .sum();
+            self.scale.0 += c / q as f64;
+            self.scale.1 += 1;
+        }
+        self.loaded = true;
+        self.stamp = id.1;
+        Ok(())
+    }
+    fn step(&mut self, v: &StepView<'_>) -> anyhow::Result<()> {
+        if !self.loaded || self.stamp == v.now_ns {
+            return Ok(());
+        }
+        let rec = v.record;
+        let mut q: Vec<GpInput> = vec![];
+        let mut who = vec![];
+        for e in &rec.report.tree {
+            for (a, b) in [(e.a, e.b), (e.b, e.a)] {
+                let (xa, xb) = (rec.x[a], rec.x[b]);
+                q.push([xa.x, xa.y, xb.x, xb.y]);
+                who.push((a, b));
+            }
+        }
+        let mut out = vec![Posterior::default(); q.len()];
+        for (qc, oc) in q.chunks(16).zip(out.chunks_mut(16)) {
+            self.gp.exact(qc, oc);
+        }
+        for (p, (a, b)) in out.iter().zip(who) {
+            let s = p.var.max(1e-12).sqrt();
+            // The GP's labels are R - eps (the data rule).
+            let t = self.truth.rssi(rec.x[a], rec.x[b]) - self.eps;
+            // Only links near the barrier: truth within 3 dB of eps.
+            if t > 3.0 {
+                continue;
+            }
+            let z = (t - p.mean) / s;
+            let r = v.readings[a * self.n + b] - self.eps;
+            let k = BINS
+                .windows(2)
+                .position(|w| s >= w[0] && s < w[1])
+                .unwrap_or(0);
+            let bin = &mut self.bins[k];
+            bin.n += 1;
+            bin.sz += z;
+            bin.szz += z * z;
+            bin.below1 += (z < -1.0) as usize;
+            bin.below2 += (z < -2.0) as usize;
+            if r.is_finite() {
+                bin.see += (r - p.mean).powi(2);
+                bin.sett += (t - p.mean).powi(2);
+                bin.svar += p.var;
+            }
+        }
+        Ok(())
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    let a: Vec<usize> = std::env::args()
+        .skip(1)
+        .filter_map(|s| s.parse().ok())
+        .collect();
+    let n = a[0];
+    let dir = std::env::var("DCM_WORLD")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|_| dcm_world::default_world_dir());
+    let w = dcm_world::World::load(&dir)?;
+    let mut cfg = dcm_world::SmoothConfig::default();
+    if let Ok(v) = std::env::var("DCM_TRUTH_BW") {
+        let b: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
+        (cfg.bw_tx, cfg.bw_rx) = (b[0], b[1]);
+    }
+    let env = dcm_sim::run::build_env_with(&w, cfg)?;
+    let mut total = vec![Bin::default(); BINS.len() - 1];
+    for &t in &a[1..] {
+        let mut s = Scenario::load(std::path::Path::new(
+            &std::env::var("DCM_SCEN").unwrap_or("config/paper-5.toml".into()),
+        ))?;
+        if std::env::var("DCM_NEAREST").is_ok() {
+            s.truth = dcm_world::TruthKind::Nearest;
+        }
+        let s = dcm_sim::sweep::sweep_team(&env, &s, n, t)?;
+        let truth = dcm_sim::run::truth_of(&env, &s);
+        let mut sink = Calib {
+            gp: DenseGp::new(s.gp.budget, 16),
+            loaded: false,
+            stamp: 0,
+            truth,
+            eps: s.data.eps,
+            n,
+            bins: vec![Bin::default(); BINS.len() - 1],
+            scale: (0.0, 0),
+        };
+        let r = dcm_sim::run::run_recorded(
+            &env,
+            &s,
+            dcm_sim::run::RunMethod::DCM,
+            dcm_sim::run::SimIngest::default(),
+            &mut sink,
+        )?;
+        let lost = r
+            .records
+            .iter()
+            .filter(|r| r.lambda2_smooth <= 1e-9)
+            .count();
+        let prog = (r.records[0].goal_dist - r.records.last().map_or(0.0, |x| x.goal_dist))
+            / r.records[0].goal_dist;
+        let c = sink.scale.0 / sink.scale.1.max(1) as f64;
+        print!("trial {t}: progress {prog:.2} lost steps {lost} ML scale {c:.3} |");
+        for (k, b) in sink.bins.iter().enumerate() {
+            if b.n > 0 {
+                print!(
+                    " s<{:.1}: n {} z {:+.2} rms {:.2}",
+                    BINS[k + 1],
+                    b.n,
+                    b.sz / b.n as f64,
+                    (b.szz / b.n as f64).sqrt()
+                );
+            }
+            let tb = &mut total[k];
+            tb.n += b.n;
+            tb.sz += b.sz;
+            tb.szz += b.szz;
+            tb.below1 += b.below1;
+            tb.below2 += b.below2;
+            tb.see += b.see;
+            tb.sett += b.sett;
+            tb.svar += b.svar;
+        }
+        println!();
+    }
+    println!("all trials, by sigma of the link's posterior (links within 3 dB of eps):");
+    for (k, b) in total.iter().enumerate() {
+        if b.n == 0 {
+            continue;
+        }
+        let nf = b.n as f64;
+        println!(
+            "  sigma in [{:.1}, {:.1}): n {:6}  mean z {:+.2}  rms z {:.2}  P(z<-1) {:.3}  P(z<-2) {:.4}  | mean var {:.2}  E(t-mu)^2 {:.2}  E(r-mu)^2 {:.2}",
+            BINS[k],
+            BINS[k + 1],
+            b.n,
+            b.sz / nf,
+            (b.szz / nf).sqrt(),
+            b.below1 as f64 / nf,
+            b.below2 as f64 / nf,
+            b.svar / nf,
+            b.sett / nf,
+            b.see / nf
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,92 @@
+//! Where does the task's motion go? Re-runs sweep trials with DCM and the oracle and counts
+//! robot-steps after the warm-up: held (an end of a tree link the method does not certify,
+//! h < 0 in a direction), blocked (certified, the task asks for motion, but |u| < |u_ref| / 2),
+//! slowed (|u| in [1/2, 9/10) |u_ref|) and free; also the mean |u| / alpha. Args: team size,
+//! trials... Env: DCM_WORLD, DCM_SCEN, DCM_TRUTH_BW.
+use dcm_world::scenario::Scenario;
+
+fn main() -> anyhow::Result<()> {
+    let a: Vec<usize> = std::env::args()
+        .skip(1)
+        .filter_map(|s| s.parse().ok())
+        .collect();
+    let n = a[0];
+    let dir = std::env::var("DCM_WORLD")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|_| dcm_world::default_world_dir());
+    let w = dcm_world::World::load(&dir)?;
+    let mut cfg = dcm_world::SmoothConfig::default();
+    if let Ok(v) = std::env::var("DCM_TRUTH_BW") {
+        let b: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
+        (cfg.bw_tx, cfg.bw_rx) = (b[0], b[1]);
+    }
+    let env = dcm_sim::run::build_env_with(&w, cfg)?;
+    for m in [
+        dcm_sim::run::RunMethod::DCM,
+        dcm_sim::run::RunMethod::ORACLE,
+    ] {
+        let mut tot = [0usize; 4];
+        let mut speed = 0.0;
+        let mut prog = 0.0;
+        for &t in &a[1..] {
+            let s = Scenario::load(std::path::Path::new(
+                &std::env::var("DCM_SCEN").unwrap_or("config/paper-5.toml".into()),
+            ))?;
+            let s = dcm_sim::sweep::sweep_team(&env, &s, n, t)?;
+            let warm = (s.task.warmup_s / s.dt).ceil() as usize;
+            let alpha = s.control.alpha;
+            let r = dcm_sim::run::run(&env, &s, m)?;
+            let mut c = [0usize; 4];
+            for rec in r.records.iter().skip(warm) {
+                let mut held = vec![false; n];
+                for (e, (hab, hba)) in rec.report.tree.iter().zip(&rec.report.tree_h) {
+                    if hab.min(*hba) < 0.0 {
+                        held[e.a] = true;
+                        held[e.b] = true;
+                    }
+                }
+                for i in 0..n {
+                    let (u, ur) = (rec.u[i].norm(), rec.u_ref[i].norm());
+                    speed += u / alpha;
+                    let k = if held[i] {
+                        0
+                    } else if ur > 1e-3 && u < 0.5 * ur {
+                        1
+                    } else if ur > 1e-3 && u < 0.9 * ur {
+                        2
+                    } else {
+                        3
+                    };
+                    c[k] += 1;
+                }
+            }
+            let p = (r.records[0].goal_dist - r.records.last().map_or(0.0, |x| x.goal_dist))
+                / r.records[0].goal_dist;
+            prog += p;
+            let all: usize = c.iter().sum();
+            println!(
+                "{:?} trial {t}: progress {p:.2} held {:.2} blocked {:.2} slowed {:.2} free {:.2}",
+                m.method,
+                c[0] as f64 / all as f64,
+                c[1] as f64 / all as f64,
+                c[2] as f64 / all as f64,
+                c[3] as f64 / all as f64
+            );
+            for k in 0..4 {
+                tot[k] += c[k];
+            }
+        }
+        let all: usize = tot.iter().sum();
+        println!(
+            "{:?} all: progress {:.3} held {:.3} blocked {:.3} slowed {:.3} free {:.3} mean |u|/alpha {:.3}",
+            m.method,
+            prog / (a.len() - 1) as f64,
+            tot[0] as f64 / all as f64,
+            tot[1] as f64 / all as f64,
+            tot[2] as f64 / all as f64,
+            tot[3] as f64 / all as f64,
+            speed / all as f64
+        );
+    }
+    Ok(())
+}

@@ -45,10 +45,10 @@ fn main() -> anyhow::Result<()> {
                         held[e.b] = true;
                     }
                 }
-                for i in 0..n {
-                    let (u, ur) = (rec.u[i].norm(), rec.u_ref[i].norm());
+                for ((ui, uri), &hi) in rec.u.iter().zip(&rec.u_ref).zip(&held) {
+                    let (u, ur) = (ui.norm(), uri.norm());
                     speed += u / alpha;
-                    let k = if held[i] {
+                    let k = if hi {
                         0
                     } else if ur > 1e-3 && u < 0.5 * ur {
                         1
@@ -72,8 +72,8 @@ fn main() -> anyhow::Result<()> {
                 c[2] as f64 / all as f64,
                 c[3] as f64 / all as f64
             );
-            for k in 0..4 {
-                tot[k] += c[k];
+            for (t, ck) in tot.iter_mut().zip(c) {
+                *t += ck;
             }
         }
         let all: usize = tot.iter().sum();

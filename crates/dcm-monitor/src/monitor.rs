@@ -87,6 +87,9 @@ pub struct Counters {
     pub states_gaps: u64,
     /// `/dcm/map` grids written.
     pub maps: u64,
+    /// States or status messages repeating the one just taken (same sequence number or tick:
+    /// a source that resent it); dropped, not recorded twice.
+    pub duplicates: u64,
 }
 
 /// A snapshot as the map evaluates it.
@@ -318,6 +321,10 @@ impl Monitor {
     /// Robot states (from any source): `/dcm/states` (every robot), `/tf` and `/robots` (the
     /// robots flagged ALIVE with a finite pose).
     pub fn states(&mut self, msg: &States) {
+        if self.last_states_seq == Some(msg.seq) {
+            self.counters.duplicates += 1;
+            return;
+        }
         self.counters.states += 1;
         if let Some(last) = self.last_states_seq
             && msg.seq > last + 1
@@ -483,6 +490,10 @@ impl Monitor {
     pub fn status(&mut self, s: &RemoteStatus) {
         if s.tree_h.len() > s.tree.len() {
             self.counters.invalid += 1;
+            return;
+        }
+        if self.last_tick == Some(s.tick) {
+            self.counters.duplicates += 1;
             return;
         }
         self.counters.status += 1;
@@ -698,8 +709,8 @@ impl Monitor {
         self.log(
             Level::Info,
             &format!(
-                "stopping: {} states ({} missed), {} RSSI batches, {} commands, {} status ({} ticks missed), {} models, {} task places, {} invalid, {} write errors",
-                c.states, c.states_gaps, c.rssi, c.commands, c.status, c.status_gaps, c.models, c.tasks, c.invalid, c.write_errors
+                "stopping: {} states ({} missed), {} RSSI batches, {} commands, {} status ({} ticks missed), {} models, {} task places, {} invalid, {} duplicates, {} write errors",
+                c.states, c.states_gaps, c.rssi, c.commands, c.status, c.status_gaps, c.models, c.tasks, c.invalid, c.duplicates, c.write_errors
             ),
         );
         Ok(self.rec.close()?)
@@ -779,4 +790,27 @@ pub fn run(
         h.stop().wait_blocking();
     }
     Ok(c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_resent_states_message_is_counted_once_and_not_recorded_twice() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/site.toml");
+        let site = Site::load(&path).unwrap();
+        let mut mon = Monitor::new(&site, Recorder::new(None).unwrap()).unwrap();
+        // 1, 2, 2 (resent), 4 (3 missed), then 2 again after 4: a new message (a restarted
+        // bridge counts from anew), not a duplicate.
+        for seq in [1, 2, 2, 4, 2] {
+            mon.states(&States {
+                t_ns: seq * 10,
+                seq,
+                robots: vec![],
+            });
+        }
+        let c = mon.counters();
+        assert_eq!((c.states, c.duplicates, c.states_gaps), (4, 1, 1));
+    }
 }

@@ -2,25 +2,11 @@
 //! robot-steps after the warm-up: held (an end of a tree link the method does not certify,
 //! h < 0 in a direction), blocked (certified, the task asks for motion, but |u| < |u_ref| / 2),
 //! slowed (|u| in [1/2, 9/10) |u_ref|) and free; also the mean |u| / alpha. Args: team size,
-//! trials... Env: DCM_WORLD, DCM_SCEN, DCM_TRUTH_BW.
-use dcm_world::scenario::Scenario;
-
+//! trials... Env: as `dcm_sim::diag`.
 fn main() -> anyhow::Result<()> {
-    let a: Vec<usize> = std::env::args()
-        .skip(1)
-        .filter_map(|s| s.parse().ok())
-        .collect();
+    let a = dcm_sim::diag::numeric_args();
     let n = a[0];
-    let dir = std::env::var("DCM_WORLD")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|_| dcm_world::default_world_dir());
-    let w = dcm_world::World::load(&dir)?;
-    let mut cfg = dcm_world::SmoothConfig::default();
-    if let Ok(v) = std::env::var("DCM_TRUTH_BW") {
-        let b: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
-        (cfg.bw_tx, cfg.bw_rx) = (b[0], b[1]);
-    }
-    let env = dcm_sim::run::build_env_with(&w, cfg)?;
+    let env = dcm_sim::diag::env_from_vars()?;
     for m in [
         dcm_sim::run::RunMethod::DCM,
         dcm_sim::run::RunMethod::ORACLE,
@@ -29,9 +15,7 @@ fn main() -> anyhow::Result<()> {
         let mut speed = 0.0;
         let mut prog = 0.0;
         for &t in &a[1..] {
-            let s = Scenario::load(std::path::Path::new(
-                &std::env::var("DCM_SCEN").unwrap_or("config/paper-5.toml".into()),
-            ))?;
+            let s = dcm_sim::diag::scenario_from_vars()?;
             let s = dcm_sim::sweep::sweep_team(&env, &s, n, t)?;
             let warm = (s.task.warmup_s / s.dt).ceil() as usize;
             let alpha = s.control.alpha;

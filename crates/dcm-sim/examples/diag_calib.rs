@@ -7,7 +7,6 @@
 use dcm_core::gp::{GpInput, Posterior};
 use dcm_core::gp_dense::DenseGp;
 use dcm_sim::run::{StepSink, StepView};
-use dcm_world::scenario::Scenario;
 
 const BINS: [f64; 5] = [0.0, 0.5, 1.0, 2.0, f64::INFINITY];
 
@@ -107,29 +106,12 @@ impl StepSink for Calib<'_> {
 }
 
 fn main() -> anyhow::Result<()> {
-    let a: Vec<usize> = std::env::args()
-        .skip(1)
-        .filter_map(|s| s.parse().ok())
-        .collect();
+    let a = dcm_sim::diag::numeric_args();
     let n = a[0];
-    let dir = std::env::var("DCM_WORLD")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|_| dcm_world::default_world_dir());
-    let w = dcm_world::World::load(&dir)?;
-    let mut cfg = dcm_world::SmoothConfig::default();
-    if let Ok(v) = std::env::var("DCM_TRUTH_BW") {
-        let b: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
-        (cfg.bw_tx, cfg.bw_rx) = (b[0], b[1]);
-    }
-    let env = dcm_sim::run::build_env_with(&w, cfg)?;
+    let env = dcm_sim::diag::env_from_vars()?;
     let mut total = vec![Bin::default(); BINS.len() - 1];
     for &t in &a[1..] {
-        let mut s = Scenario::load(std::path::Path::new(
-            &std::env::var("DCM_SCEN").unwrap_or("config/paper-5.toml".into()),
-        ))?;
-        if std::env::var("DCM_NEAREST").is_ok() {
-            s.truth = dcm_world::TruthKind::Nearest;
-        }
+        let s = dcm_sim::diag::scenario_from_vars()?;
         let s = dcm_sim::sweep::sweep_team(&env, &s, n, t)?;
         let truth = dcm_sim::run::truth_of(&env, &s);
         let mut sink = Calib {

@@ -2,22 +2,9 @@
 //! the tree's weakest directed link: its h and its smooth-truth margin R - eps, and the
 //! weakest true margin of the start's best spanning tree (the maximin tree under the truth).
 //! Env: DCM_WORLD (a world folder), DCM_SCEN, DCM_TRUTH_BW, DCM_NEAREST, DCM_EVERY, DCM_FROM, DCM_TO.
-use dcm_world::scenario::Scenario;
 fn main() -> anyhow::Result<()> {
-    let a: Vec<usize> = std::env::args()
-        .skip(1)
-        .filter_map(|s| s.parse().ok())
-        .collect();
+    let a = dcm_sim::diag::numeric_args();
     let n = a[0];
-    let dir = std::env::var("DCM_WORLD")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|_| dcm_world::default_world_dir());
-    let w = dcm_world::World::load(&dir)?;
-    let mut cfg = dcm_world::SmoothConfig::default();
-    if let Ok(v) = std::env::var("DCM_TRUTH_BW") {
-        let b: Vec<f64> = v.split(',').filter_map(|x| x.parse().ok()).collect();
-        (cfg.bw_tx, cfg.bw_rx) = (b[0], b[1]);
-    }
     let every: usize = std::env::var("DCM_EVERY")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -30,15 +17,9 @@ fn main() -> anyhow::Result<()> {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(100000);
-    let env = dcm_sim::run::build_env_with(&w, cfg)?;
+    let env = dcm_sim::diag::env_from_vars()?;
     for &t in &a[1..] {
-        let s = Scenario::load(std::path::Path::new(
-            &std::env::var("DCM_SCEN").unwrap_or("config/paper-5.toml".into()),
-        ))?;
-        let mut s = s;
-        if std::env::var("DCM_NEAREST").is_ok() {
-            s.truth = dcm_world::TruthKind::Nearest;
-        }
+        let s = dcm_sim::diag::scenario_from_vars()?;
         let s = dcm_sim::sweep::sweep_team(&env, &s, n, t)?;
         let truth = dcm_sim::run::truth_of(&env, &s);
         let eps = s.data.eps;

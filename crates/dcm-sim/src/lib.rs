@@ -4,6 +4,7 @@
 #![warn(missing_docs)]
 
 pub mod csv;
+pub mod diag;
 pub mod plot;
 pub mod record;
 pub mod replay;

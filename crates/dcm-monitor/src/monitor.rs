@@ -87,8 +87,9 @@ pub struct Counters {
     pub states_gaps: u64,
     /// `/dcm/map` grids written.
     pub maps: u64,
-    /// States or status messages repeating the one just taken (same sequence number or tick:
-    /// a source that resent it); dropped, not recorded twice.
+    /// States messages repeating the sequence number just taken (a source that resent it);
+    /// dropped, not recorded twice. (A status may repeat its tick: the controller's shutdown
+    /// status carries the last tick's counters.)
     pub duplicates: u64,
 }
 
@@ -490,10 +491,6 @@ impl Monitor {
     pub fn status(&mut self, s: &RemoteStatus) {
         if s.tree_h.len() > s.tree.len() {
             self.counters.invalid += 1;
-            return;
-        }
-        if self.last_tick == Some(s.tick) {
-            self.counters.duplicates += 1;
             return;
         }
         self.counters.status += 1;

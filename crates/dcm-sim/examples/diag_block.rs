@@ -44,8 +44,7 @@ fn main() -> anyhow::Result<()> {
                     c[k] += 1;
                 }
             }
-            let p = (r.records[0].goal_dist - r.records.last().map_or(0.0, |x| x.goal_dist))
-                / r.records[0].goal_dist;
+            let p = r.summary().progress();
             prog += p;
             let all: usize = c.iter().sum();
             println!(

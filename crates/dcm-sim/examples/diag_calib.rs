@@ -2,8 +2,7 @@
 //! and, at every step, evaluates the exact posterior of the snapshot the step used at each
 //! tree link (both directions), against the run's truth: z = (truth - mu) / sigma, binned by
 //! sigma. Also the held-out reading's error e = r - mu (the reading taken at that step, not
-//! yet in the snapshot). Args: team size, trials... Env: DCM_WORLD, DCM_SCEN, DCM_TRUTH_BW,
-//! DCM_NEAREST.
+//! yet in the snapshot). Args: team size, trials... Env: as `dcm_sim::diag`.
 use dcm_core::gp::{GpInput, Posterior};
 use dcm_core::gp_dense::DenseGp;
 use dcm_sim::run::{StepSink, StepView};
@@ -20,6 +19,20 @@ struct Bin {
     see: f64,
     sett: f64,
     svar: f64,
+}
+
+impl Bin {
+    /// Adds another bin's sums.
+    fn add(&mut self, o: &Bin) {
+        self.n += o.n;
+        self.sz += o.sz;
+        self.szz += o.szz;
+        self.below1 += o.below1;
+        self.below2 += o.below2;
+        self.see += o.see;
+        self.sett += o.sett;
+        self.svar += o.svar;
+    }
 }
 
 struct Calib<'a> {
@@ -136,8 +149,7 @@ fn main() -> anyhow::Result<()> {
             .iter()
             .filter(|r| r.lambda2_smooth <= 1e-9)
             .count();
-        let prog = (r.records[0].goal_dist - r.records.last().map_or(0.0, |x| x.goal_dist))
-            / r.records[0].goal_dist;
+        let prog = r.summary().progress();
         let c = sink.scale.0 / sink.scale.1.max(1) as f64;
         print!("trial {t}: progress {prog:.2} lost steps {lost} ML scale {c:.3} |");
         for (k, b) in sink.bins.iter().enumerate() {
@@ -150,15 +162,7 @@ fn main() -> anyhow::Result<()> {
                     (b.szz / b.n as f64).sqrt()
                 );
             }
-            let tb = &mut total[k];
-            tb.n += b.n;
-            tb.sz += b.sz;
-            tb.szz += b.szz;
-            tb.below1 += b.below1;
-            tb.below2 += b.below2;
-            tb.see += b.see;
-            tb.sett += b.sett;
-            tb.svar += b.svar;
+            total[k].add(b);
         }
         println!();
     }

@@ -51,8 +51,7 @@ fn main() -> anyhow::Result<()> {
             }
         }
         let r = dcm_sim::run::run(&env, &s, dcm_sim::run::RunMethod::DCM)?;
-        let prog =
-            (r.records[0].goal_dist - r.records.last().unwrap().goal_dist) / r.records[0].goal_dist;
+        let prog = r.summary().progress();
         println!(
             "trial {t}: start maximin tree true margin {bottleneck:.2} dB, progress {prog:.2}"
         );

@@ -305,6 +305,18 @@ pub struct Summary {
     pub safe_range: f64,
 }
 
+impl Summary {
+    /// The fraction of the way to the task places the team went: 1 - end / start of the mean
+    /// distance (0 when it started there).
+    pub fn progress(&self) -> f64 {
+        if self.goal_dist_start > 0.0 {
+            1.0 - self.goal_dist_end / self.goal_dist_start
+        } else {
+            0.0
+        }
+    }
+}
+
 impl RunResult {
     /// The summary metrics.
     pub fn summary(&self) -> Summary {

@@ -127,14 +127,7 @@ pub fn aggregate(trials: &[Trial], r_s: f64) -> Vec<SweepRow> {
                     .filter(|t| t.summary.disconnected_steps_nearest > 0)
                     .count(),
                 unsafe_trials: ts.iter().filter(|t| t.summary.d_min < r_s - 1e-9).count(),
-                progress: mean_std(&col(|s| {
-                    if s.goal_dist_start > 0.0 {
-                        1.0 - s.goal_dist_end / s.goal_dist_start
-                    } else {
-                        0.0
-                    }
-                }))
-                .0,
+                progress: mean_std(&col(Summary::progress)).0,
                 recovered_steps: ts.iter().map(|t| t.summary.outcomes[1]).sum(),
                 stopped_steps: ts.iter().map(|t| t.summary.outcomes[2]).sum(),
                 never_certified: ts.iter().filter(|t| t.summary.never_certified).count(),

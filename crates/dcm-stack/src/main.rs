@@ -54,6 +54,12 @@ enum Cmd {
         /// half a core, which the fleet simulator needs on a 2-core machine.
         #[arg(long)]
         no_record: bool,
+        /// Which interpolation of the world's survey the simulated robots read (`dcm-fleet
+        /// --truth`): `smooth` (the default: the smooth field plus the survey's residual
+        /// noise) or `nearest` (the value of the nearest survey sample, noiseless). The
+        /// report judges the run by both.
+        #[arg(long, default_value = "smooth", value_parser = ["smooth", "nearest"])]
+        truth: String,
     },
     /// Change the task places of a running controller (publishes `TaskPlaces` on the site's
     /// iceoryx2 prefix). The controller applies them all-or-nothing: one finite place per robot.
@@ -176,18 +182,22 @@ fn spawn(name: &'static str, args: &[String], logs: &Path) -> Result<Proc> {
 }
 
 fn main() -> Result<()> {
-    let (site, duration_s, out, keep_state, loss, delay_ms, no_record) = match Cli::parse().cmd {
-        Cmd::Run {
-            site,
-            duration_s,
-            out,
-            keep_state,
-            loss,
-            delay_ms,
-            no_record,
-        } => (site, duration_s, out, keep_state, loss, delay_ms, no_record),
-        Cmd::SetTasks { site, goals } => return set_tasks(&site, &goals),
-    };
+    let (site, duration_s, out, keep_state, loss, delay_ms, no_record, truth) =
+        match Cli::parse().cmd {
+            Cmd::Run {
+                site,
+                duration_s,
+                out,
+                keep_state,
+                loss,
+                delay_ms,
+                no_record,
+                truth,
+            } => (
+                site, duration_s, out, keep_state, loss, delay_ms, no_record, truth,
+            ),
+            Cmd::SetTasks { site, goals } => return set_tasks(&site, &goals),
+        };
     let s = Site::load(&site).with_context(|| format!("site {}", site.display()))?;
     if PROCESSES
         .iter()
@@ -241,6 +251,8 @@ fn main() -> Result<()> {
         "250".into(),
         "--key-dir".into(),
         key_dir.display().to_string(),
+        "--truth".into(),
+        truth,
     ];
     if loss > 0.0 {
         fleet_args.extend(["--loss".into(), loss.to_string()]);

@@ -137,13 +137,7 @@ fn main() -> anyhow::Result<()> {
             bins: vec![Bin::default(); BINS.len() - 1],
             scale: (0.0, 0),
         };
-        let r = dcm_sim::run::run_recorded(
-            &env,
-            &s,
-            dcm_sim::run::RunMethod::DCM,
-            dcm_sim::run::SimIngest::default(),
-            &mut sink,
-        )?;
+        let r = dcm_sim::diag::run_dcm(&env, &s, &mut sink)?;
         let lost = r
             .records
             .iter()

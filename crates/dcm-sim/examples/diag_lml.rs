@@ -117,13 +117,7 @@ fn main() -> anyhow::Result<()> {
             csum: vec![[0.0; RATIOS.len()]; LENGTHS.len()],
             snaps: 0,
         };
-        let r = dcm_sim::run::run_recorded(
-            &env,
-            &s,
-            dcm_sim::run::RunMethod::DCM,
-            dcm_sim::run::SimIngest::default(),
-            &mut sink,
-        )?;
+        let r = dcm_sim::diag::run_dcm(&env, &s, &mut sink)?;
         let prog = r.summary().progress();
         let (l, ratio) = best(&sink.sum);
         let k = sink.snaps.max(1) as f64;

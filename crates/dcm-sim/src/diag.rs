@@ -49,3 +49,19 @@ pub fn scenario_from_vars() -> Result<Scenario> {
     }
     Ok(s)
 }
+
+/// Runs `scenario` with DCM's deployed planner and the simulated ingest's default rates,
+/// showing every snapshot and step to `sink` (what the diagnostic examples re-run).
+pub fn run_dcm(
+    env: &Env,
+    scenario: &Scenario,
+    sink: &mut dyn crate::run::StepSink,
+) -> Result<crate::run::RunResult> {
+    crate::run::run_recorded(
+        env,
+        scenario,
+        crate::run::RunMethod::DCM,
+        crate::run::SimIngest::default(),
+        sink,
+    )
+}

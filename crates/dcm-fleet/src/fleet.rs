@@ -103,6 +103,7 @@ impl Fleet {
         if let Err(e) = cfg.scenario.validate(&world.map, truth) {
             tracing::warn!(error = %e, "the scenario does not validate against the world; running it anyway");
         }
+        tracing::info!(truth = ?cfg.truth, "the robots read this field of the world's survey");
         let params = TeamParams {
             period: cfg.physics_period(),
             timeout: cfg.timeout,

@@ -346,6 +346,12 @@ impl<P: PoseSource> Bridge<P> {
                 debug!(error = %e, "publishing RobotStates failed");
             }
         }
+        self.publish_rssi();
+    }
+
+    /// Publishes the RSSI samples waiting in the batcher (every one is published or counted
+    /// as lost).
+    fn publish_rssi(&mut self) {
         let outbox = &mut self.ipc.rssi;
         let stats = self.rssi.publish(|chunk| {
             outbox
@@ -404,12 +410,15 @@ impl<P: PoseSource> Bridge<P> {
         self.robots_stopped = true;
     }
 
-    /// Stops the robots and says goodbye; publishes nothing more.
+    /// Stops the robots and says goodbye. Publishes no more states, but the readings taken
+    /// since the last publish (telemetry received after the last tick) go out, so that none
+    /// is lost uncounted at shutdown.
     fn shutdown(&mut self, life: &mut dyn Lifecycle) {
         life.stopping();
         life.status("stopping: robots sent Stop");
         info!("shutting down: stopping every robot");
         self.stop_all_robots(SHUTDOWN_STOP_ROUNDS);
+        self.publish_rssi();
         self.send_heartbeats(monotonic_ns(), Some(NodeState::ShuttingDown));
         self.sync_gate_counts();
         let c = &self.counters;

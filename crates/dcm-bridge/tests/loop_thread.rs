@@ -524,3 +524,50 @@ fn broken_site_on_reload_keeps_running() {
     assert_eq!((c.reloads, c.reload_errors), (0, 1));
     assert!(c.ticks >= 3);
 }
+
+#[test]
+fn readings_received_just_before_shutdown_are_published_not_lost() {
+    let mut h = Harness::start("flush", 250);
+    let node = test_node(&h);
+    let mut rssi = node.inbox::<RssiBatch>().expect("rssi");
+    let bridge = h.bridge;
+    h.pump_for(100 * MS, |_| {});
+    // One telemetry per robot, then the shutdown request 2 ms later: the bridge takes the
+    // datagrams at once, and its next publish would come up to a loop period (20 ms) later.
+    for (i, r) in h.robots.iter_mut().enumerate() {
+        let peers = (0..N as u16)
+            .filter(|&j| j != i as u16)
+            .map(|j| PeerRssi {
+                peer_id: j,
+                rssi_ddbm: -500,
+                age_ms: 0,
+            })
+            .collect();
+        r.telemetry(
+            bridge,
+            Telemetry {
+                x_m: i as f32,
+                peers,
+                ..Telemetry::default()
+            },
+        );
+    }
+    std::thread::sleep(std::time::Duration::from_millis(2));
+    let c = h.stop();
+    let mut samples = Vec::new();
+    rssi.drain(1024, |b| {
+        samples.extend_from_slice(b.as_slice().expect("valid"))
+    })
+    .expect("drain");
+    // Every entry of every telemetry the bridge took is published (4 peers each), and the
+    // test receives them all.
+    assert!(c.telemetry >= N as u64, "telemetry {}", c.telemetry);
+    assert_eq!(c.rssi_lost, 0);
+    assert_eq!(
+        c.rssi_samples,
+        4 * c.telemetry,
+        "samples published of {} telemetry",
+        c.telemetry
+    );
+    assert_eq!(samples.len() as u64, c.rssi_samples);
+}

@@ -842,6 +842,12 @@ impl DenseGp {
     pub fn labels(&self) -> &[f64] {
         &self.y[..self.q]
     }
+
+    /// Each point's noise variance recovered from the snapshot (dB^2): the factor's
+    /// diagonal of K + S minus sigma_f^2 (diagnostics).
+    pub fn noise(&self) -> &[f64] {
+        &self.noise[..self.q]
+    }
 }
 
 fn col_mut(m: &mut Mat<f64>, j: usize) -> &mut [f64] {

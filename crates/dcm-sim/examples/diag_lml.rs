@@ -4,6 +4,7 @@
 //! from the packed factor) over a grid of length scales and noise-to-signal ratios, the
 //! variance scale c in closed form. Prints the preferred length scale per trial and a summed
 //! profile. Args: team size, trials... Env: as `dcm_sim::diag`.
+use dcm_core::gp_dense::DenseGp;
 use dcm_sim::run::{StepSink, StepView};
 use faer::{Mat, Side};
 
@@ -11,6 +12,7 @@ const LENGTHS: [f64; 8] = [0.1, 0.15, 0.2, 0.25, 0.35, 0.5, 0.7, 1.0];
 const RATIOS: [f64; 4] = [0.03, 0.1, 0.24, 0.6];
 
 struct Lml {
+    gp: DenseGp,
     every: usize,
     seen: usize,
     /// Sum over snapshots of the profile LML per point, [length][ratio].
@@ -59,24 +61,14 @@ impl StepSink for Lml {
         if !self.seen.is_multiple_of(self.every) {
             return Ok(());
         }
-        // Row i of L starts at i (i + 1) / 2. y = L (L^T alpha); (L L^T)_ii = sum_k L_ik^2.
-        let row = |i: usize| &gp.chol[i * (i + 1) / 2..i * (i + 1) / 2 + i + 1];
-        let mut t = vec![0.0; q];
-        for (i, ti) in t.iter_mut().enumerate() {
-            // (L^T alpha)_i = sum_{r >= i} L_ri alpha_r
-            *ti = (i..q).map(|r| row(r)[i] * gp.alpha[r]).sum();
-        }
+        // The labels and each point's noise, recovered from the packed factor.
+        self.gp.load(gp)?;
         let sf2 = gp.sigma_f * gp.sigma_f;
-        let y: Vec<f64> = (0..q)
-            .map(|i| row(i).iter().zip(&t).map(|(a, b)| a * b).sum())
-            .collect();
         // Each point's noise in units of sigma_f^2 (the shipped ratio is noise_var / sf2 / count).
-        let s: Vec<f64> = (0..q)
-            .map(|i| (row(i).iter().map(|v| v * v).sum::<f64>() - sf2).max(1e-9) / sf2 / 0.24)
-            .collect();
+        let s: Vec<f64> = self.gp.noise().iter().map(|v| v / sf2 / 0.24).collect();
         for (li, &l) in LENGTHS.iter().enumerate() {
             for (ri, &r) in RATIOS.iter().enumerate() {
-                let (v, c) = profile(gp.x, &y, &s, l, r);
+                let (v, c) = profile(gp.x, self.gp.labels(), &s, l, r);
                 self.sum[li][ri] += v;
                 self.csum[li][ri] += c;
             }
@@ -111,6 +103,7 @@ fn main() -> anyhow::Result<()> {
         let s = dcm_sim::diag::scenario_from_vars()?;
         let s = dcm_sim::sweep::sweep_team(&env, &s, n, t)?;
         let mut sink = Lml {
+            gp: DenseGp::new(s.gp.budget, 16),
             every: 10,
             seen: 0,
             sum: vec![[0.0; RATIOS.len()]; LENGTHS.len()],
